@@ -1,0 +1,27 @@
+# sip_control parameters, ROS 2 params-file format.
+#
+# One file for the whole system: every node reads the `/**` section (the
+# physical model, shared by plant and controllers) and its own section.
+# Units are SI throughout: m, kg, s, rad, V, A, ohm.
+/**:
+  ros__parameters:
+    # Quanser IP02 cart with extra weight and the long (24 in) pendulum:
+    # the dissertation's Appendix A.2. These values reproduce its numeric
+    # A0 (3.9) and B0 (3.11).
+    model:
+      M: 0.94          # cart mass, with the extra weight (kg)
+      Mp: 0.230        # pendulum mass (kg)
+      lp: 0.3302       # pivot to centre of gravity, half the length (m)
+      Jm: 3.9e-7       # motor rotor inertia (kg m^2)
+      Kg: 3.71         # planetary gearbox ratio (-)
+      Kt: 0.00767      # motor torque constant (N m / A)
+      Km: 0.00767      # back-EMF constant (V s / rad)
+      Rm: 2.6          # armature resistance (ohm)
+      rmp: 6.35e-3     # motor pinion radius (m)
+      Beq: 5.4         # viscous damping at the motor pinion (N s / m)
+      Bp: 0.0024       # viscous damping at the pendulum axis (N m s / rad)
+      g: 9.81          # gravity (m / s^2)
+    # What the amplifier and the track allow; these belong to the plant.
+    limits:
+      voltage: 10.0    # amplifier saturation, |Vm| <= voltage (V)
+      track: 0.4       # end stops of the track, |x| <= track (m)

@@ -1,0 +1,1 @@
+"""Controllers, supervisor, experiments and analysis for the cart-pendulum."""

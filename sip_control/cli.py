@@ -1,0 +1,46 @@
+"""The umbrella command ``sip``: one subcommand per module of :mod:`sip_control.commands`.
+
+Each command module defines ``HELP`` (one line), ``add_arguments(parser)``
+and ``run(args) -> int``; heavy imports happen inside ``run`` so that
+``sip --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> module; listed in the order a newcomer meets them.
+COMMANDS = {
+    "linearize": "sip_control.commands.linearize",
+    "simulate": "sip_control.commands.simulate",
+    "bench": "sip_control.commands.bench",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sip", description="Swing up and balance a pendulum on a cart.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module_name in COMMANDS.items():
+        module = importlib.import_module(module_name)
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The plant: the nonlinear cart-pendulum model, its integrators and the plant nodes."""

@@ -1,0 +1,206 @@
+"""The nonlinear model of the cart, its DC motor and the pendulum.
+
+This is the one definition of the physics; linearization, Taylor terms,
+energy, the simulators and the controllers all derive from it.
+
+State ``X = [x, alpha, xdot, alphadot]`` (m, rad, m/s, rad/s), ``alpha = 0``
+upright, counter-clockwise positive; input ``u = Vm`` (V). The system is
+written as in (3.1),
+
+    dX/dt = f(X) + B(X) u,
+
+with the accelerations of (2.33)-(2.34) (signs restored as in the reference
+model). Every function accepts one state of shape ``(4,)`` or a batch of
+shape ``(N, 4)`` (any leading shape ``(..., 4)``), and returns arrays of the
+matching leading shape.
+
+The core :func:`accelerations` is written once over a ``sin``/``cos`` pair so
+that the same lines evaluate with numpy, with :mod:`math` on floats, or with
+sympy for the symbolic derivations of :mod:`sip_plant.series`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+from .params import PlantParams
+
+__all__ = [
+    "accelerations",
+    "f",
+    "B",
+    "xdot",
+    "motor_force",
+    "pendulum_energy",
+    "mechanical_energy",
+    "wrap_angle",
+]
+
+
+def _coefficients(p: PlantParams) -> tuple[float, float]:
+    """``E`` and ``C`` of (2.33)-(2.34)."""
+    E = p.M * p.rmp**2 + p.Mp * p.rmp**2 + p.Jm * p.Kg**2
+    C = (p.Rm * p.rmp**2 * p.Beq + p.Kg**2 * p.Kt * p.Km) / p.Rm
+    return E, C
+
+
+def accelerations(
+    alpha: Any,
+    xd: Any,
+    ad: Any,
+    Vm: Any,
+    p: PlantParams,
+    sin: Callable = np.sin,
+    cos: Callable = np.cos,
+) -> tuple[Any, Any]:
+    """Cart and pendulum accelerations, (2.33)-(2.34).
+
+    Parameters
+    ----------
+    alpha : float, array or sympy expression
+        Pendulum angle (rad), 0 upright.
+    xd, ad : same kind as ``alpha``
+        Cart velocity (m/s) and pendulum angular velocity (rad/s).
+    Vm : same kind as ``alpha``
+        Motor voltage (V).
+    p : PlantParams
+        Physical parameters.
+    sin, cos : callable
+        The trigonometric functions of the algebra in use (numpy by
+        default; ``math.sin`` for floats, ``sympy.sin`` for symbols).
+
+    Returns
+    -------
+    xdd, add : same kind as ``alpha``
+        ``d2x/dt2`` (m/s^2) and ``d2alpha/dt2`` (rad/s^2).
+    """
+    s = sin(alpha)
+    c = cos(alpha)
+    E, C = _coefficients(p)
+    r2 = p.rmp**2
+    D = 4 * p.M * r2 + p.Mp * r2 + 4 * p.Jm * p.Kg**2 + 3 * p.Mp * r2 * s**2
+    drive = p.rmp * p.Kg * p.Kt * Vm / p.Rm
+    xdd = (
+        -3 * r2 * p.Bp * c * ad / p.lp
+        - 4 * p.Mp * p.lp * r2 * s * ad**2
+        - 4 * C * xd
+        + 3 * p.Mp * r2 * p.g * c * s
+        + 4 * drive
+    ) / D
+    add = (
+        -3 * E * p.Bp * ad / (p.Mp * p.lp**2)
+        - 3 * p.Mp * r2 * c * s * ad**2
+        - 3 * C * c * xd / p.lp
+        + 3 * E * p.g * s / p.lp
+        + 3 * c * drive / p.lp
+    ) / D
+    return xdd, add
+
+
+def _split(X: np.ndarray) -> tuple[np.ndarray, ...]:
+    X = np.asarray(X, dtype=float)
+    if X.shape[-1] != 4:
+        raise ValueError(f"state must have 4 components [x, alpha, xdot, alphadot], got shape {X.shape}")
+    return X[..., 0], X[..., 1], X[..., 2], X[..., 3]
+
+
+def xdot(X: np.ndarray, u: np.ndarray | float, p: PlantParams) -> np.ndarray:
+    """Right-hand side ``f(X) + B(X) u`` of (3.1).
+
+    Parameters
+    ----------
+    X : array_like, shape (..., 4)
+        State(s).
+    u : float or array_like, shape (...)
+        Motor voltage(s) (V), one per state.
+    p : PlantParams
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+    """
+    _, a, xd, ad = _split(X)
+    xdd, add = accelerations(a, xd, ad, np.asarray(u, dtype=float), p)
+    return np.stack(np.broadcast_arrays(xd, ad, xdd, add), axis=-1)
+
+
+def f(X: np.ndarray, p: PlantParams) -> np.ndarray:
+    """Drift ``f(X)`` of (3.1): the right-hand side at ``u = 0``.
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+    """
+    return xdot(X, 0.0, p)
+
+
+def B(X: np.ndarray, p: PlantParams) -> np.ndarray:
+    """Input vector ``B(X)`` of (3.1), (3.3) (per volt).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+    """
+    _, a, _, _ = _split(X)
+    zero = np.zeros_like(a)
+    bx, ba = accelerations(a, zero, zero, 1.0, p)
+    # accelerations at u = 1 V minus those at u = 0 isolate the input column
+    gx, ga = accelerations(a, zero, zero, 0.0, p)
+    return np.stack([zero, zero, bx - gx, ba - ga], axis=-1)
+
+
+def motor_force(xd: np.ndarray | float, Vm: np.ndarray | float, p: PlantParams) -> np.ndarray | float:
+    """Force of the motor on the cart, (2.32) (N).
+
+    ``Fc = -Kg^2 Kt Km xd / (Rm rmp^2) + Kg Kt Vm / (Rm rmp)``
+    """
+    return -(p.Kg**2) * p.Kt * p.Km * xd / (p.Rm * p.rmp**2) + p.Kg * p.Kt * Vm / (p.Rm * p.rmp)
+
+
+def pendulum_energy(X: np.ndarray, p: PlantParams) -> np.ndarray:
+    """Energy of the pendulum about its hinge, (4.1) (J).
+
+    ``Ep = 1/2 Jp alphadot^2 + Mp lp g (cos alpha - 1)``: zero upright at
+    rest, ``-2 Mp lp g`` hanging at rest.
+    """
+    _, a, _, ad = _split(X)
+    return 0.5 * p.Jp * ad**2 + p.Mp * p.lp * p.g * (np.cos(a) - 1.0)
+
+
+def mechanical_energy(X: np.ndarray, p: PlantParams) -> np.ndarray:
+    """Total mechanical energy of cart, motor rotor and pendulum (J).
+
+    Kinetic energy of the cart, of the rotor turning at ``Kg xd / rmp``, and
+    of the pendulum (translation of its centre of gravity
+    ``(x - lp sin alpha, lp cos alpha)`` and rotation about it), plus the
+    pendulum's potential energy, zero at the hinge height. Conserved by the
+    model when ``Beq = Bp = Km = 0`` and ``Vm = 0``.
+    """
+    _, a, xd, ad = _split(X)
+    vpx = xd - p.lp * np.cos(a) * ad
+    vpy = -p.lp * np.sin(a) * ad
+    T = (
+        0.5 * p.M * xd**2
+        + 0.5 * p.Jm * (p.Kg * xd / p.rmp) ** 2
+        + 0.5 * p.Mp * (vpx**2 + vpy**2)
+        + 0.5 * p.Ip * ad**2
+    )
+    return T + p.Mp * p.g * p.lp * np.cos(a)
+
+
+def wrap_angle(alpha: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle to (-pi, pi] (rad)."""
+    w = np.pi - np.mod(np.pi - np.asarray(alpha, dtype=float), 2 * np.pi)
+    return float(w) if np.ndim(w) == 0 else w
+
+
+def scalar_accelerations(p: PlantParams) -> Callable[[float, float, float, float], tuple[float, float]]:
+    """The accelerations on Python floats, for the fast single-state paths."""
+
+    def acc(alpha: float, xd: float, ad: float, Vm: float) -> tuple[float, float]:
+        return accelerations(alpha, xd, ad, Vm, p, math.sin, math.cos)
+
+    return acc

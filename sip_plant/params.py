@@ -1,0 +1,245 @@
+"""Physical parameters of the cart, motor and pendulum, loaded from ``config/``.
+
+The parameters live in one place, ``config/sip.yaml`` (ROS 2 params-file
+format, section ``/**: ros__parameters: model`` and ``limits``). This module
+finds that file, validates every value and returns immutable dataclasses that
+the model, the controllers and the nodes share.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+__all__ = [
+    "ParameterError",
+    "PlantParams",
+    "Limits",
+    "config_path",
+    "load_config",
+    "load_params",
+    "load_limits",
+    "params_from_mapping",
+    "limits_from_mapping",
+]
+
+CONFIG_NAME = "sip.yaml"
+
+
+class ParameterError(ValueError):
+    """A parameter is missing, not a number, or physically impossible."""
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Parameters of the IP02 cart with DC motor and the single pendulum.
+
+    Attributes
+    ----------
+    M : float
+        Cart mass, with the extra weight (kg).
+    Mp : float
+        Pendulum mass (kg).
+    lp : float
+        Distance from the pivot to the pendulum's centre of gravity (m).
+    Jm : float
+        Motor rotor inertia (kg m^2).
+    Kg : float
+        Planetary gearbox ratio (-).
+    Kt : float
+        Motor torque constant (N m / A).
+    Km : float
+        Back-EMF constant (V s / rad).
+    Rm : float
+        Armature resistance (ohm).
+    rmp : float
+        Motor pinion radius (m).
+    Beq : float
+        Equivalent viscous damping at the motor pinion (N s / m).
+    Bp : float
+        Viscous damping at the pendulum axis (N m s / rad).
+    g : float
+        Gravitational acceleration (m / s^2).
+    """
+
+    M: float = 0.94
+    Mp: float = 0.230
+    lp: float = 0.3302
+    Jm: float = 3.9e-7
+    Kg: float = 3.71
+    Kt: float = 0.00767
+    Km: float = 0.00767
+    Rm: float = 2.6
+    rmp: float = 6.35e-3
+    Beq: float = 5.4
+    Bp: float = 0.0024
+    g: float = 9.81
+
+    # Which values may be zero (damping, rotor inertia, back-EMF: switched off
+    # in idealized tests); all others must be strictly positive.
+    _MAY_BE_ZERO = frozenset({"Jm", "Km", "Beq", "Bp"})
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _check_value(f"model.{f.name}", getattr(self, f.name), f.name in self._MAY_BE_ZERO)
+
+    @property
+    def Jp(self) -> float:
+        """Pendulum inertia about its hinge, uniform rod (4.2) (kg m^2)."""
+        return 4.0 * self.Mp * self.lp**2 / 3.0
+
+    @property
+    def Ip(self) -> float:
+        """Pendulum inertia about its centre of gravity, uniform rod (kg m^2)."""
+        return self.Mp * self.lp**2 / 3.0
+
+    def replace(self, **changes: float) -> "PlantParams":
+        """Return a copy with some values changed (validated again)."""
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    def key(self) -> tuple[float, ...]:
+        """A hashable identity, for caches of derived quantities."""
+        return tuple(getattr(self, f.name) for f in fields(self))
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the amplifier and the track allow.
+
+    Attributes
+    ----------
+    voltage : float
+        Amplifier saturation: the applied voltage is clipped to
+        ``[-voltage, voltage]`` (V).
+    track : float
+        Half length of the track: the end stops are at ``x = +-track`` (m).
+    """
+
+    voltage: float = 10.0
+    track: float = 0.4
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _check_value(f"limits.{f.name}", getattr(self, f.name), False)
+
+
+def _check_value(key: str, value: Any, may_be_zero: bool) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{key}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ParameterError(f"{key}: must be finite, got {value!r}")
+    if value < 0 or (value == 0 and not may_be_zero):
+        bound = ">= 0" if may_be_zero else "> 0"
+        raise ParameterError(f"{key}: must be {bound}, got {value!r}")
+
+
+def _from_mapping(cls: type, section: str, values: Mapping[str, Any], strict: bool):
+    if not isinstance(values, Mapping):
+        raise ParameterError(f"{section}: expected a mapping of values, got {values!r}")
+    names = [f.name for f in fields(cls)]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise ParameterError(f"{section}: unknown key(s) {', '.join(unknown)}")
+    if strict:
+        missing = [n for n in names if n not in values]
+        if missing:
+            raise ParameterError(f"{section}.{missing[0]}: missing")
+    kwargs = {}
+    for n in names:
+        if n not in values:
+            continue
+        v = values[n]
+        if isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        kwargs[n] = v
+    return cls(**kwargs)
+
+
+def params_from_mapping(values: Mapping[str, Any], strict: bool = True) -> PlantParams:
+    """Build :class:`PlantParams` from a mapping (for instance ROS parameters).
+
+    Parameters
+    ----------
+    values : mapping
+        ``{name: value}`` with the names of :class:`PlantParams`.
+    strict : bool
+        Require every parameter (True, as for the config file) or fill the
+        missing ones with the defaults (False).
+
+    Raises
+    ------
+    ParameterError
+        Naming the key that is missing, unknown, non-numeric or non-physical.
+    """
+    return _from_mapping(PlantParams, "model", values, strict)
+
+
+def limits_from_mapping(values: Mapping[str, Any], strict: bool = True) -> Limits:
+    """Build :class:`Limits` from a mapping; see :func:`params_from_mapping`."""
+    return _from_mapping(Limits, "limits", values, strict)
+
+
+def config_path(name: str = CONFIG_NAME) -> Path:
+    """Locate a file of ``config/``.
+
+    Looked up, in order: ``$SIP_CONFIG_DIR``; the source tree (``config/``
+    beside this package); the install space (``<prefix>/share/sip_control/
+    config``, where colcon and pip put the package's data files).
+    """
+    candidates = []
+    if os.environ.get("SIP_CONFIG_DIR"):
+        candidates.append(Path(os.environ["SIP_CONFIG_DIR"]) / name)
+    candidates.append(Path(__file__).resolve().parent.parent / "config" / name)
+    for prefix in (sys.prefix, *os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        if prefix:
+            candidates.append(Path(prefix) / "share" / "sip_control" / "config" / name)
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise FileNotFoundError(
+        f"config file {name!r} not found; looked in: " + ", ".join(str(c) for c in candidates)
+    )
+
+
+def load_config(path: str | os.PathLike | None = None) -> dict[str, Any]:
+    """Read the shared ``/**: ros__parameters`` section of a params file.
+
+    Returns
+    -------
+    dict
+        The nested parameter mapping (``{'model': {...}, 'limits': {...}}``).
+    """
+    p = Path(path) if path is not None else config_path()
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ParameterError(f"{p}: not valid YAML: {e}") from None
+    try:
+        return dict(doc["/**"]["ros__parameters"])
+    except (TypeError, KeyError):
+        raise ParameterError(f"{p}: no '/**: ros__parameters' section") from None
+
+
+def load_params(path: str | os.PathLike | None = None) -> PlantParams:
+    """Load and validate the model parameters (section ``model``)."""
+    cfg = load_config(path)
+    if "model" not in cfg:
+        raise ParameterError("model: section missing from the config file")
+    return params_from_mapping(cfg["model"], strict=True)
+
+
+def load_limits(path: str | os.PathLike | None = None) -> Limits:
+    """Load and validate the plant limits (section ``limits``)."""
+    cfg = load_config(path)
+    if "limits" not in cfg:
+        raise ParameterError("limits: section missing from the config file")
+    return limits_from_mapping(cfg["limits"], strict=True)

@@ -1,0 +1,52 @@
+"""Shared fixtures.
+
+``ros_env`` gives each test that starts ROS processes a ROS_DOMAIN_ID of its
+own, held by a file lock for the test's duration, so that concurrent test
+runs on one machine never talk to each other; discovery stays on localhost.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+_LOCK_DIR = Path(tempfile.gettempdir()) / "sip_control_domains"
+# Domain IDs 0..232 map to valid UDP ports on Linux; keep 0 (the default) free.
+_DOMAINS = range(1, 233)
+
+
+def _claim_domain():
+    _LOCK_DIR.mkdir(exist_ok=True)
+    start = os.getpid() % len(_DOMAINS)
+    for i in range(len(_DOMAINS)):
+        dom = _DOMAINS[(start + i) % len(_DOMAINS)]
+        fh = open(_LOCK_DIR / f"{dom}.lock", "w")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        return dom, fh
+    raise RuntimeError("no free ROS_DOMAIN_ID for the test")
+
+
+@pytest.fixture
+def ros_env(monkeypatch):
+    """Environment for ROS processes of one test: own domain, localhost only.
+
+    Sets the variables in this process too (for in-process rclpy contexts)
+    and returns a copy of ``os.environ`` to pass to subprocesses.
+    """
+    dom, fh = _claim_domain()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(dom))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("PYTHONUNBUFFERED", "1")
+    try:
+        yield dict(os.environ)
+    finally:
+        fh.close()
