@@ -1,0 +1,292 @@
+"""The supervisor's state machine: which controller drives the plant, and when to stop.
+
+Pure Python (no ROS), so that the same object runs in-process (batch
+simulation, tuning of the catch) and inside the ``supervisor`` node.
+
+Modes
+-----
+``idle``
+    0 V. The initial mode, and the mode after ``stop`` or ``reset``.
+``swing_up``
+    The swing-up controller's voltage is forwarded.
+``balance``
+    The stabilizer's voltage is forwarded.
+``fault``
+    0 V until ``reset``. Entered, while running (``swing_up`` or
+    ``balance``), on a stale state (no state for ``state_timeout``), a
+    non-finite state or command, or the cart beyond the soft limit
+    ``|x| > soft_limit`` (short of the track's end stops).
+
+Hand-over (the mode switch of the seed's Fig. B.11)
+---------------------------------------------------
+- ``start`` enters ``balance`` if the last state is already inside the catch
+  region, otherwise ``swing_up`` (refused if swing-up is disabled).
+- catch: ``swing_up -> balance`` when ``|alpha| < catch_angle`` and
+  ``|alphadot| < catch_rate``;
+- release: ``balance -> swing_up`` when ``|alpha| > release_angle``
+  (``balance -> fault`` if swing-up is disabled: the pendulum fell).
+
+The forwarded voltage is clamped to ``[-voltage_limit, voltage_limit]``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+
+from sip_plant.model import wrap_angle
+
+__all__ = ["IDLE", "SWING_UP", "BALANCE", "FAULT", "MODES", "SupervisorConfig", "Supervisor"]
+
+IDLE = "idle"
+SWING_UP = "swing_up"
+BALANCE = "balance"
+FAULT = "fault"
+MODES = (IDLE, SWING_UP, BALANCE, FAULT)
+RUNNING = (SWING_UP, BALANCE)
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Thresholds of the supervisor.
+
+    Attributes
+    ----------
+    voltage_limit : float
+        The forwarded voltage is clamped to ``+-voltage_limit`` (V).
+    soft_limit : float
+        Fault when ``|x|`` exceeds it while running (m); keep it short of the
+        track's end stops.
+    state_timeout : float
+        Fault when no state arrived for this long while running (s).
+    catch_angle : float
+        Catch region: ``|alpha| < catch_angle`` (rad).
+    catch_rate : float
+        Catch region: ``|alphadot| < catch_rate`` (rad/s).
+    release_angle : float
+        Release to swing-up when ``|alpha| > release_angle`` (rad); must be
+        at least ``catch_angle`` so that catch and release do not chatter.
+    swing_up : bool
+        Whether a swing-up controller is available.
+    """
+
+    voltage_limit: float = 10.0
+    soft_limit: float = 0.35
+    state_timeout: float = 0.05
+    catch_angle: float = 0.3
+    catch_rate: float = 3.0
+    release_angle: float = 0.6
+    swing_up: bool = True
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "swing_up":
+                if not isinstance(v, bool):
+                    raise ValueError(f"swing_up: expected a bool, got {v!r}")
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"{f.name}: must be a finite number > 0, got {v!r}")
+        if self.release_angle < self.catch_angle:
+            raise ValueError(
+                f"release_angle ({self.release_angle}) must be >= catch_angle ({self.catch_angle})"
+            )
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> SupervisorConfig:
+        """Build from ``{name: value}`` (unknown names are an error)."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ValueError(f"unknown supervisor setting(s): {', '.join(unknown)}")
+        kw = {k: (float(v) if type(v) is int else v) for k, v in values.items()}
+        return cls(**kw)
+
+    def replace(self, **changes: Any) -> SupervisorConfig:
+        """A copy with some values changed (validated again)."""
+        return replace(self, **changes)
+
+
+class Supervisor:
+    """The mode state machine; see the module docstring.
+
+    Parameters
+    ----------
+    config : SupervisorConfig, optional
+
+    Attributes
+    ----------
+    mode : str
+        One of :data:`MODES`.
+    reason : str
+        Why the supervisor is in its mode (the last transition's cause).
+    transitions : list of tuple
+        ``(t, from_mode, to_mode, reason)`` for every change of mode.
+    """
+
+    def __init__(self, config: SupervisorConfig | None = None) -> None:
+        self.config = config or SupervisorConfig()
+        self.mode = IDLE
+        self.reason = "initial"
+        self.transitions: list[tuple[float, str, str, str]] = []
+        self.t: float | None = None
+        self.X: np.ndarray | None = None
+
+    # -- operator commands ----------------------------------------------------
+    def start(self) -> tuple[bool, str]:
+        """Leave ``idle``: into ``balance`` if in the catch region, else ``swing_up``.
+
+        Returns
+        -------
+        ok : bool
+        message : str
+        """
+        if self.mode == FAULT:
+            return False, f"in fault ({self.reason}): reset first"
+        if self.mode in RUNNING:
+            return False, f"already running ({self.mode})"
+        if self.X is None:
+            return False, "no state received yet"
+        if not np.all(np.isfinite(self.X)):
+            return False, "last state is not finite"
+        if abs(self.X[0]) > self.config.soft_limit:
+            return False, f"cart at x = {self.X[0]:.3f} m, beyond the soft limit {self.config.soft_limit} m"
+        if self.in_catch_region(self.X):
+            self._enter(BALANCE, "start: in the catch region")
+        elif self.config.swing_up:
+            self._enter(SWING_UP, "start: outside the catch region")
+        else:
+            a = float(wrap_angle(self.X[1]))
+            return False, (
+                f"alpha = {a:.3f} rad, alphadot = {self.X[3]:.3f} rad/s outside the catch region "
+                f"(|alpha| < {self.config.catch_angle}, |alphadot| < {self.config.catch_rate}) "
+                "and no swing-up controller"
+            )
+        return True, f"started in {self.mode}"
+
+    def stop(self) -> tuple[bool, str]:
+        """Back to ``idle`` (0 V); refused in ``fault`` (use :meth:`reset`)."""
+        if self.mode == FAULT:
+            return False, f"in fault ({self.reason}): reset to leave it"
+        if self.mode == IDLE:
+            return True, "already idle"
+        self._enter(IDLE, "stop")
+        return True, "stopped"
+
+    def reset(self) -> tuple[bool, str]:
+        """Clear a fault (or stop a run): back to ``idle``."""
+        was = self.mode
+        self._enter(IDLE, "reset")
+        return True, f"reset from {was}"
+
+    # -- the loop ---------------------------------------------------------------
+    def in_catch_region(self, X: np.ndarray) -> bool:
+        """Whether ``|alpha| < catch_angle`` and ``|alphadot| < catch_rate``."""
+        return abs(float(wrap_angle(X[1]))) < self.config.catch_angle and abs(X[3]) < self.config.catch_rate
+
+    @property
+    def active(self) -> str | None:
+        """The controller whose voltage is forwarded: ``"swingup"``, ``"stabilizer"`` or None."""
+        return {SWING_UP: "swingup", BALANCE: "stabilizer"}.get(self.mode)
+
+    def observe(self, t: float, X: np.ndarray) -> str:
+        """Take a new state: check faults, catch and release.
+
+        Parameters
+        ----------
+        t : float
+            Time of the state (s), on the clock of :meth:`check_stale`.
+        X : array_like, shape (4,)
+            ``[x, alpha, xdot, alphadot]``.
+
+        Returns
+        -------
+        str
+            The mode for this state.
+        """
+        X = np.asarray(X, dtype=float)
+        self.t, self.X = t, X
+        if self.mode not in RUNNING:
+            return self.mode
+        if not np.all(np.isfinite(X)):
+            self._enter(FAULT, f"non-finite state {X.tolist()}")
+            return self.mode
+        if abs(X[0]) > self.config.soft_limit:
+            self._enter(FAULT, f"cart at x = {X[0]:.4f} m beyond the soft limit {self.config.soft_limit} m")
+            return self.mode
+        a = abs(float(wrap_angle(X[1])))
+        if self.mode == SWING_UP and self.in_catch_region(X):
+            self._enter(BALANCE, f"catch: |alpha| = {a:.4f} rad, |alphadot| = {abs(X[3]):.4f} rad/s")
+        elif self.mode == BALANCE and a > self.config.release_angle:
+            if self.config.swing_up:
+                self._enter(SWING_UP, f"release: |alpha| = {a:.4f} rad > {self.config.release_angle}")
+            else:
+                self._enter(FAULT, f"pendulum fell: |alpha| = {a:.4f} rad > {self.config.release_angle}")
+        return self.mode
+
+    def command(self, u_swingup: float | None, u_stabilizer: float | None) -> tuple[float, str, str]:
+        """The voltage to forward for the last observed state.
+
+        Parameters
+        ----------
+        u_swingup, u_stabilizer : float or None
+            The controllers' voltages for that state (V); only the active
+            one is used, and None for it is a fault.
+
+        Returns
+        -------
+        u : float
+            Clamped voltage (V); 0 unless running.
+        mode : str
+        reason : str
+        """
+        if self.mode in RUNNING:
+            name = self.active
+            u = u_swingup if self.mode == SWING_UP else u_stabilizer
+            if u is None or not math.isfinite(u):
+                self._enter(FAULT, f"{name} command {u!r} is not a finite voltage")
+            else:
+                lim = self.config.voltage_limit
+                return min(max(float(u), -lim), lim), self.mode, self.reason
+        return 0.0, self.mode, self.reason
+
+    def step(
+        self, t: float, X: np.ndarray, u_swingup: float | None, u_stabilizer: float | None
+    ) -> tuple[float, str, str]:
+        """:meth:`observe` then :meth:`command`: one sample in-process."""
+        self.observe(t, X)
+        return self.command(u_swingup, u_stabilizer)
+
+    def check_stale(self, now: float) -> bool:
+        """Fault if running and the last state is older than ``state_timeout``.
+
+        Parameters
+        ----------
+        now : float
+            Current time (s), on the clock of the ``t`` given to :meth:`observe`.
+
+        Returns
+        -------
+        bool
+            True if this call entered the fault.
+        """
+        if self.mode not in RUNNING or self.t is None:
+            return False
+        age = now - self.t
+        if age > self.config.state_timeout:
+            self._enter(FAULT, f"stale state: none for {age:.3f} s (> {self.config.state_timeout} s)")
+            return True
+        return False
+
+    def fault(self, reason: str) -> None:
+        """Enter ``fault`` for an external reason (e.g. a controller that does not answer)."""
+        if self.mode != FAULT:
+            self._enter(FAULT, reason)
+
+    def _enter(self, mode: str, reason: str) -> None:
+        self.transitions.append((self.t if self.t is not None else math.nan, self.mode, mode, reason))
+        self.mode, self.reason = mode, reason

@@ -1,0 +1,133 @@
+"""The supervisor's state machine, without ROS: transitions, faults, clamping."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sip_control.supervisor import BALANCE, FAULT, IDLE, SWING_UP, Supervisor, SupervisorConfig
+
+UP = np.array([0.0, 0.05, 0.0, 0.1])
+DOWN = np.array([0.0, math.pi, 0.0, 0.0])
+
+
+def started(X=UP, **cfg) -> Supervisor:
+    s = Supervisor(SupervisorConfig(**cfg))
+    s.observe(0.0, X)
+    ok, msg = s.start()
+    assert ok, msg
+    return s
+
+
+def test_idle_commands_zero_and_start_needs_a_state():
+    s = Supervisor()
+    assert s.mode == IDLE
+    ok, msg = s.start()
+    assert not ok and "no state" in msg
+    assert s.step(0.0, UP, 3.0, 4.0)[:2] == (0.0, IDLE)
+
+
+def test_start_in_catch_region_balances_and_forwards_the_stabilizer():
+    s = started()
+    assert s.mode == BALANCE and s.active == "stabilizer"
+    u, mode, _ = s.step(0.002, UP, 7.0, -2.5)
+    assert (u, mode) == (-2.5, BALANCE)
+
+
+def test_start_outside_catch_region_swings_up_or_is_refused():
+    s = started(DOWN)
+    assert s.mode == SWING_UP and s.active == "swingup"
+    assert s.step(0.002, DOWN, 1.5, -9.0)[0] == 1.5
+    s = Supervisor(SupervisorConfig(swing_up=False))
+    s.observe(0.0, DOWN)
+    ok, msg = s.start()
+    assert not ok and "no swing-up" in msg and s.mode == IDLE
+
+
+def test_catch_and_release():
+    s = started(DOWN, catch_angle=0.3, catch_rate=2.0, release_angle=0.5)
+    # near upright but too fast: no catch
+    assert s.observe(0.1, [0.0, 0.2, 0.0, 2.5]) == SWING_UP
+    assert s.observe(0.2, [0.0, -0.2, 0.0, -1.0]) == BALANCE
+    # inside the hysteresis band: stays
+    assert s.observe(0.3, [0.0, 0.45, 0.0, 0.0]) == BALANCE
+    assert s.observe(0.4, [0.0, -0.55, 0.0, 0.0]) == SWING_UP
+    assert [t[2] for t in s.transitions] == [SWING_UP, BALANCE, SWING_UP]
+
+
+def test_release_without_swing_up_is_a_fault():
+    s = started(swing_up=False, release_angle=0.5)
+    assert s.observe(0.1, [0.0, 0.6, 0.0, 0.0]) == FAULT
+    assert "fell" in s.reason
+
+
+def test_angle_is_wrapped_for_the_catch():
+    s = started(DOWN)
+    assert s.observe(0.1, [0.0, 2 * math.pi + 0.1, 0.0, 0.0]) == BALANCE
+
+
+@pytest.mark.parametrize("lim", [2.0, 10.0])
+def test_clamping(lim):
+    s = started(voltage_limit=lim)
+    assert s.command(0.0, 25.0)[0] == lim
+    assert s.command(0.0, -25.0)[0] == -lim
+    assert s.command(0.0, 0.5 * lim)[0] == 0.5 * lim
+
+
+def test_soft_limit_fault_then_zero_until_reset():
+    s = started(soft_limit=0.3)
+    u, mode, reason = s.step(0.1, [0.31, 0.0, 0.0, 0.0], 0.0, 5.0)
+    assert (u, mode) == (0.0, FAULT) and "soft limit" in reason
+    assert s.step(0.2, UP, 0.0, 5.0)[0] == 0.0
+    ok, msg = s.start()
+    assert not ok and "reset" in msg
+    ok, _ = s.stop()
+    assert not ok
+    assert s.reset()[0] and s.mode == IDLE
+    assert s.start()[0] and s.mode == BALANCE
+
+
+def test_non_finite_state_and_command_are_faults():
+    s = started()
+    assert s.step(0.1, [0.0, math.nan, 0.0, 0.0], 0.0, 1.0)[:2] == (0.0, FAULT)
+    s = started()
+    assert s.step(0.1, UP, 0.0, math.inf)[:2] == (0.0, FAULT)
+    s = started()
+    assert s.step(0.1, UP, 0.0, None)[:2] == (0.0, FAULT)
+    # the inactive controller's value does not matter
+    s = started()
+    assert s.step(0.1, UP, math.nan, 1.0)[:2] == (1.0, BALANCE)
+
+
+def test_stale_state_only_while_running():
+    s = Supervisor(SupervisorConfig(state_timeout=0.05))
+    s.observe(0.0, UP)
+    assert not s.check_stale(10.0) and s.mode == IDLE
+    s.start()
+    assert not s.check_stale(0.04) and s.mode == BALANCE
+    assert s.check_stale(0.06) and s.mode == FAULT and "stale" in s.reason
+
+
+def test_stop_returns_to_idle():
+    s = started()
+    assert s.stop() == (True, "stopped") and s.mode == IDLE
+    assert s.command(0.0, 3.0)[0] == 0.0
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [dict(voltage_limit=0.0), dict(soft_limit=-1.0), dict(catch_angle=math.nan), dict(state_timeout="1"),
+     dict(catch_angle=0.5, release_angle=0.4), dict(swing_up=1)],
+)
+def test_config_validation(bad):
+    with pytest.raises(ValueError):
+        SupervisorConfig(**bad)
+
+
+def test_config_from_mapping():
+    c = SupervisorConfig.from_mapping({"voltage_limit": 5, "swing_up": False})
+    assert c.voltage_limit == 5.0 and c.swing_up is False
+    with pytest.raises(ValueError, match="unknown"):
+        SupervisorConfig.from_mapping({"voltage": 5})
