@@ -22,7 +22,8 @@ sympy for the symbolic derivations of :mod:`sip_plant.series`.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -81,21 +82,24 @@ def accelerations(
     c = cos(alpha)
     E, C = _coefficients(p)
     r2 = p.rmp**2
-    D = 4 * p.M * r2 + p.Mp * r2 + 4 * p.Jm * p.Kg**2 + 3 * p.Mp * r2 * s**2
-    drive = p.rmp * p.Kg * p.Kt * Vm / p.Rm
+    drive = p.rmp * p.Kg * p.Kt / p.Rm  # force per volt times rmp
+    # constant factors first, so that on arrays each term costs few operations
+    D = (4 * p.M * r2 + p.Mp * r2 + 4 * p.Jm * p.Kg**2) + (3 * p.Mp * r2) * s**2
+    ad2 = ad**2
+    cs = c * s
     xdd = (
-        -3 * r2 * p.Bp * c * ad / p.lp
-        - 4 * p.Mp * p.lp * r2 * s * ad**2
-        - 4 * C * xd
-        + 3 * p.Mp * r2 * p.g * c * s
-        + 4 * drive
+        (-3 * r2 * p.Bp / p.lp) * c * ad
+        + (-4 * p.Mp * p.lp * r2) * s * ad2
+        + (-4 * C) * xd
+        + (3 * p.Mp * r2 * p.g) * cs
+        + (4 * drive) * Vm
     ) / D
     add = (
-        -3 * E * p.Bp * ad / (p.Mp * p.lp**2)
-        - 3 * p.Mp * r2 * c * s * ad**2
-        - 3 * C * c * xd / p.lp
-        + 3 * E * p.g * s / p.lp
-        + 3 * c * drive / p.lp
+        (-3 * E * p.Bp / (p.Mp * p.lp**2)) * ad
+        + (-3 * p.Mp * r2) * cs * ad2
+        + (-3 * C / p.lp) * c * xd
+        + (3 * E * p.g / p.lp) * s
+        + (3 * drive / p.lp) * c * Vm
     ) / D
     return xdd, add
 

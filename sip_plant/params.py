@@ -11,9 +11,10 @@ from __future__ import annotations
 import math
 import os
 import sys
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
@@ -99,7 +100,7 @@ class PlantParams:
         """Pendulum inertia about its centre of gravity, uniform rod (kg m^2)."""
         return self.Mp * self.lp**2 / 3.0
 
-    def replace(self, **changes: float) -> "PlantParams":
+    def replace(self, **changes: float) -> PlantParams:
         """Return a copy with some values changed (validated again)."""
         return replace(self, **changes)
 
