@@ -16,13 +16,17 @@ COMMANDS = {
     "linearize": "sip_control.commands.linearize",
     "simulate": "sip_control.commands.simulate",
     "bench": "sip_control.commands.bench",
+    "region": "sip_control.commands.region",
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``sip`` parser; with ``only``, just that subcommand's module is imported."""
     parser = argparse.ArgumentParser(prog="sip", description="Swing up and balance a pendulum on a cart.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module_name in COMMANDS.items():
+        if only is not None and name != only:
+            continue
         module = importlib.import_module(module_name)
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
@@ -31,7 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(only=argv[0] if argv and argv[0] in COMMANDS else None)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
