@@ -1,0 +1,175 @@
+"""``sip region``: stability-region maps (Figs. 3.4-3.10) and first-failure angles (section 3.3)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+HELP = "stability-region maps over two or three initial states, or the first failing initial angle"
+
+DEFAULT_RANGES = {
+    "x": (-390.0, 390.0),
+    "alpha": (-180.0, 180.0),
+    "xdot": (-1000.0, 1000.0),
+    "alphadot": (-590.0, 590.0),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--axes",
+        default="alpha,alphadot",
+        help="comma-separated axes of the map, two or three of x, alpha, xdot, alphadot (default alpha,alphadot)",
+    )
+    p.add_argument(
+        "--range",
+        action="append",
+        default=[],
+        metavar="AXIS=LO:HI",
+        help="range of an axis in mm, deg, mm/s, deg/s (defaults: the seed's figures)",
+    )
+    p.add_argument("--n", type=int, default=101, help="grid points per axis (default 101)")
+    p.add_argument(
+        "--fixed", action="append", default=[], metavar="AXIS=VALUE", help="value of a state not on the map"
+    )
+    p.add_argument(
+        "--controller",
+        action="append",
+        default=[],
+        help="stabilizer method; repeat to overlay two (default lqr and power_series)",
+    )
+    p.add_argument("--Q", type=float, nargs="+", default=[800, 150, 1, 1], help="Q diagonal (4) or matrix (16)")
+    p.add_argument("--R", type=float, default=0.1, help="R (default 0.1)")
+    p.add_argument("--horizon", type=float, default=10.0, help="simulated time per initial state, s")
+    p.add_argument("--dt", type=float, default=1e-3, help="integration step, s")
+    p.add_argument("--rate", type=float, default=1000.0, help="controller rate, Hz")
+    p.add_argument("--voltage-limit", type=float, default=None, help="saturation, V (default from config)")
+    p.add_argument("--no-voltage-limit", action="store_true", help="no saturation")
+    p.add_argument("--track", action="store_true", help="require |x| < track end at all times")
+    p.add_argument("--first-failure", action="store_true", help="1-D search: first failing alpha0 (deg)")
+    p.add_argument("--step", type=float, default=0.01, help="angle step of --first-failure, deg")
+    p.add_argument("--config", default=None, help="parameter file (default config/sip.yaml)")
+    p.add_argument("--out", default="region", help="output prefix: OUT.npz, OUT.json and OUT.png")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+def _pairs(items: list[str], what: str) -> dict[str, str]:
+    out = {}
+    for it in items:
+        if "=" not in it:
+            raise SystemExit(f"sip region: {what} must be AXIS=..., got {it!r}")
+        k, v = it.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from sip_control.region import AXES, Criterion, Progress, first_failure_angle, grid, simulate_region
+    from sip_control.stabilizers import WeightError, make_stabilizer
+    from sip_plant.params import Limits, ParameterError, load_limits, load_params
+
+    try:
+        p = load_params(args.config)
+        limits = load_limits(args.config)
+        if args.no_voltage_limit:
+            limits = Limits(voltage=1e12, track=limits.track)
+        elif args.voltage_limit is not None:
+            limits = Limits(voltage=args.voltage_limit, track=limits.track)
+        methods = args.controller or ["lqr", "power_series"]
+        controllers = {m: make_stabilizer(m, p, args.Q, args.R) for m in methods}
+    except (ParameterError, WeightError, ValueError, FileNotFoundError) as e:
+        print(f"sip region: {e}", file=sys.stderr)
+        return 2
+    criterion = Criterion(horizon=args.horizon, track=args.track)
+    control_period = 1.0 / args.rate
+    result: dict = {
+        "criterion": criterion.describe(),
+        "Q": args.Q,
+        "R": args.R,
+        "voltage_limit": None if args.no_voltage_limit else limits.voltage,
+        "dt": args.dt,
+        "rate": args.rate,
+    }
+    print(criterion.describe(), file=sys.stderr)
+
+    if args.first_failure:
+        result["first_failure_deg"] = {}
+        for m, ctl in controllers.items():
+            a = first_failure_angle(
+                ctl, p, criterion, limits, step=args.step, dt=args.dt, control_period=control_period
+            )
+            result["first_failure_deg"][m] = a
+        if args.json:
+            print(json.dumps(result, indent=2))
+        else:
+            for m, a in result["first_failure_deg"].items():
+                print(f"{m:>22}: first failing alpha0 = {a:.2f} deg")
+        return 0
+
+    names = [a.strip() for a in args.axes.split(",") if a.strip()]
+    ranges = dict(DEFAULT_RANGES)
+    try:
+        for k, v in _pairs(args.range, "--range").items():
+            lo, hi = (float(z) for z in v.split(":"))
+            ranges[k] = (lo, hi)
+        fixed = {k: float(v) for k, v in _pairs(args.fixed, "--fixed").items()}
+        if len(names) not in (2, 3):
+            raise ValueError("--axes takes two or three axes")
+        X0, values = grid({n: (*ranges[n], args.n) for n in names}, fixed)
+    except (ValueError, KeyError) as e:
+        print(f"sip region: {e}", file=sys.stderr)
+        return 2
+    print(f"{len(X0)} initial states x {len(controllers)} controller(s)", file=sys.stderr)
+    maps = {}
+    for m, ctl in controllers.items():
+        prog = None if args.quiet else Progress(sys.stderr, m)
+        ok, _ = simulate_region(ctl, X0, p, criterion, limits, args.dt, control_period, progress=prog)
+        maps[m] = ok.reshape([len(v) for v in values])
+        result.setdefault("stabilized_fraction", {})[m] = float(ok.mean())
+    result["axes"] = {n: [float(values[i][0]), float(values[i][-1]), len(values[i]), AXES[n][2]]
+                      for i, n in enumerate(names)}
+    np.savez(f"{args.out}.npz", **{f"axis_{n}": values[i] for i, n in enumerate(names)}, **maps)
+    with open(f"{args.out}.json", "w") as fh:
+        json.dump(result, fh, indent=2)
+    if len(names) == 2:
+        plot_overlay(maps, names, values, f"{args.out}.png", criterion.describe())
+        result["png"] = f"{args.out}.png"
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for m, fr in result["stabilized_fraction"].items():
+            print(f"{m:>22}: {100 * fr:.1f}% of the grid stabilized")
+        print(f"wrote {args.out}.npz, {args.out}.json" + (f", {args.out}.png" if len(names) == 2 else ""))
+    return 0
+
+
+def plot_overlay(maps: dict, names: list[str], values: list, path: str, title: str) -> None:
+    """Overlay two controllers' regions like the seed's Fig. 3.4."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from sip_control.region import AXES
+
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    colors = ["tab:blue", "tab:red", "tab:green", "tab:orange"]
+    X, Y = np.meshgrid(values[0], values[1], indexing="ij")
+    for (m, ok), c in zip(maps.items(), colors, strict=False):
+        ax.contourf(X, Y, ok.astype(float), levels=[0.5, 1.5], colors=[c], alpha=0.35)
+        ax.contour(X, Y, ok.astype(float), levels=[0.5], colors=[c], linewidths=1.2)
+        ax.plot([], [], color=c, lw=6, alpha=0.5, label=m)
+    ax.set_xlabel(f"{names[0]}0 ({AXES[names[0]][2]})")
+    ax.set_ylabel(f"{names[1]}0 ({AXES[names[1]][2]})")
+    ax.set_title("Stability region estimate", fontsize=11)
+    fig.text(0.5, 0.005, title, ha="center", fontsize=6.5, wrap=True)
+    ax.legend(loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

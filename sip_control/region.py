@@ -1,0 +1,222 @@
+"""Stability-region estimates, as in the dissertation's section 3.3 (Figs. 3.4-3.10).
+
+A grid of initial states is simulated in one batch with the plant of
+:mod:`sip_plant.integrate` (RK4, sampled controller, held voltage, amplifier
+saturation) and each initial state is classified by :class:`Criterion`.
+
+Axes are named ``x``, ``alpha``, ``xdot``, ``alphadot``; in this module's
+public functions their values are in the units of the seed's figures
+(mm, deg, mm/s, deg/s), converted to SI at the boundary.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from sip_plant.integrate import Plant, steps_per_sample
+from sip_plant.params import Limits, PlantParams
+
+__all__ = ["AXES", "Criterion", "grid", "classify", "simulate_region", "first_failure_angle"]
+
+# axis name -> (state index, factor from display unit to SI, display unit)
+AXES: dict[str, tuple[int, float, str]] = {
+    "x": (0, 1e-3, "mm"),
+    "alpha": (1, np.pi / 180, "deg"),
+    "xdot": (2, 1e-3, "mm/s"),
+    "alphadot": (3, np.pi / 180, "deg/s"),
+}
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """When an initial state counts as stabilized.
+
+    After ``horizon`` seconds of closed loop, the state must lie in the box
+    ``|x| <= x_tol``, ``|alpha| <= alpha_tol``, ``|xdot| <= xdot_tol``,
+    ``|alphadot| <= alphadot_tol``; with ``track`` the cart must also have
+    stayed within ``|x| < limits.track`` at every integration step.
+
+    Attributes
+    ----------
+    horizon : float
+        Simulated time (s).
+    x_tol, alpha_tol, xdot_tol, alphadot_tol : float
+        The final box (mm, deg, mm/s, deg/s).
+    track : bool
+        Require the cart to stay on the track.
+    """
+
+    horizon: float = 10.0
+    x_tol: float = 10.0
+    alpha_tol: float = 0.5
+    xdot_tol: float = 50.0
+    alphadot_tol: float = 5.0
+    track: bool = False
+
+    def describe(self) -> str:
+        s = (
+            f"stabilized = after {self.horizon:g} s, |x| <= {self.x_tol:g} mm, |alpha| <= {self.alpha_tol:g} deg, "
+            f"|xdot| <= {self.xdot_tol:g} mm/s, |alphadot| <= {self.alphadot_tol:g} deg/s"
+        )
+        return s + (", and |x| < track end at all times" if self.track else " (track not enforced)")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def grid(axes: dict[str, tuple[float, float, int]], fixed: dict[str, float] | None = None) -> tuple[np.ndarray, list]:
+    """A regular grid of initial states.
+
+    Parameters
+    ----------
+    axes : dict
+        ``{name: (lo, hi, n)}`` for one to three of :data:`AXES`, in display
+        units (mm, deg, mm/s, deg/s).
+    fixed : dict, optional
+        Values of the other states (display units); default 0.
+
+    Returns
+    -------
+    X0 : ndarray, shape (N, 4)
+        SI initial states, the grid flattened in C order of ``axes``.
+    values : list of ndarray
+        The grid values of each axis (display units).
+    """
+    if not 1 <= len(axes) <= 3:
+        raise ValueError("a region map has one, two or three axes")
+    fixed = dict(fixed or {})
+    for name in list(axes) + list(fixed):
+        if name not in AXES:
+            raise ValueError(f"unknown axis {name!r}; choose from {', '.join(AXES)}")
+    values = [np.linspace(lo, hi, int(n)) for lo, hi, n in axes.values()]
+    mesh = np.meshgrid(*values, indexing="ij")
+    N = mesh[0].size
+    X0 = np.zeros((N, 4))
+    for name, v in fixed.items():
+        idx, k, _ = AXES[name]
+        X0[:, idx] = v * k
+    for name, m in zip(axes, mesh, strict=True):
+        idx, k, _ = AXES[name]
+        X0[:, idx] = m.ravel() * k
+    return X0, values
+
+
+def classify(X: np.ndarray, left_track: np.ndarray, criterion: Criterion) -> np.ndarray:
+    """Apply the criterion to final states ``X`` (N, 4); True = stabilized."""
+    tol = np.array([criterion.x_tol, criterion.alpha_tol, criterion.xdot_tol, criterion.alphadot_tol])
+    tol_si = tol * np.array([AXES[n][1] for n in ("x", "alpha", "xdot", "alphadot")])
+    ok = np.all(np.abs(X) <= tol_si, axis=-1) & np.all(np.isfinite(X), axis=-1)
+    if criterion.track:
+        ok &= ~left_track
+    return ok
+
+
+def simulate_region(
+    controller: Callable[[np.ndarray], np.ndarray],
+    X0: np.ndarray,
+    p: PlantParams,
+    criterion: Criterion,
+    limits: Limits | None = None,
+    dt: float = 1e-3,
+    control_period: float = 1e-3,
+    progress: Callable[[float], None] | None = None,
+    chunk: int = 20_000,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Simulate every initial state and classify it.
+
+    The cart runs free of end stops (its leaving the track is recorded and
+    judged by the criterion); the voltage is saturated at ``limits.voltage``.
+
+    Parameters
+    ----------
+    controller : callable
+        Batched control law ``(N, 4) -> (N,)`` volts.
+    X0 : ndarray, shape (N, 4)
+        SI initial states.
+    p : PlantParams
+    criterion : Criterion
+    limits : Limits, optional
+        Voltage saturation and track (default the plant's ±10 V, 0.4 m).
+    dt, control_period : float
+        Integration step and controller period (s).
+    progress : callable, optional
+        Called with the completed fraction, 0..1.
+    chunk : int
+        States simulated together.
+
+    Returns
+    -------
+    ok : ndarray of bool, shape (N,)
+    X_final : ndarray, shape (N, 4)
+    """
+    limits = limits or Limits()
+    n = steps_per_sample(control_period, dt)
+    K = int(round(criterion.horizon / control_period))
+    X0 = np.atleast_2d(np.asarray(X0, float))
+    N = len(X0)
+    Xf = np.empty_like(X0)
+    left = np.empty(N, dtype=bool)
+    done = 0
+    for start in range(0, N, chunk):
+        plant = Plant(p, X0[start : start + chunk], dt, limits, end_stops=False)
+        for k in range(K):
+            plant.advance(controller(plant.X), n)
+            if progress and k % 100 == 0:
+                progress((done + len(plant.X) * k / K) / N)
+        Xf[start : start + chunk] = plant.X
+        left[start : start + chunk] = plant.left_track
+        done += len(plant.X)
+    if progress:
+        progress(1.0)
+    return classify(Xf, left, criterion), Xf
+
+
+def first_failure_angle(
+    controller: Callable[[np.ndarray], np.ndarray],
+    p: PlantParams,
+    criterion: Criterion,
+    limits: Limits | None = None,
+    lo: float = 0.0,
+    hi: float = 60.0,
+    step: float = 0.01,
+    dt: float = 1e-3,
+    control_period: float = 1e-3,
+) -> float:
+    """The first initial angle (deg, other states 0) that the controller fails.
+
+    Scans ``alpha0 = lo, lo + step, ...`` up to ``hi`` in one batch, as the
+    seed repeats simulations with increasing angle.
+
+    Returns
+    -------
+    float
+        The smallest failing angle (deg), or ``nan`` if all succeed.
+    """
+    angles = np.arange(lo, hi + step / 2, step)
+    X0 = np.zeros((len(angles), 4))
+    X0[:, 1] = np.radians(angles)
+    ok, _ = simulate_region(controller, X0, p, criterion, limits, dt, control_period)
+    bad = np.flatnonzero(~ok)
+    return float(angles[bad[0]]) if len(bad) else float("nan")
+
+
+class Progress:
+    """A progress line on a stream, at most every half second."""
+
+    def __init__(self, stream, label: str) -> None:
+        self.stream, self.label, self.t0, self.last = stream, label, time.monotonic(), 0.0
+
+    def __call__(self, frac: float) -> None:
+        now = time.monotonic()
+        if now - self.last < 0.5 and frac < 1.0:
+            return
+        self.last = now
+        el = now - self.t0
+        eta = el / frac - el if frac > 0 else float("nan")
+        end = "\n" if frac >= 1.0 else ""
+        self.stream.write(f"\r{self.label}: {100 * frac:5.1f}%  {el:6.1f} s elapsed, ~{eta:5.1f} s left{end}")
+        self.stream.flush()
