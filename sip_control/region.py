@@ -163,10 +163,13 @@ def simulate_region(
     done = 0
     for start in range(0, N, chunk):
         plant = Plant(p, X0[start : start + chunk], dt, limits, end_stops=False)
-        for k in range(K):
-            plant.advance(controller(plant.X), n)
-            if progress and k % 100 == 0:
-                progress((done + len(plant.X) * k / K) / N)
+        # a diverging trajectory (high gain without saturation) may overflow
+        # to inf/nan; the criterion counts it as a failure
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(K):
+                plant.advance(controller(plant.X), n)
+                if progress and k % 100 == 0:
+                    progress((done + len(plant.X) * k / K) / N)
         Xf[start : start + chunk] = plant.X
         left[start : start + chunk] = plant.left_track
         done += len(plant.X)
