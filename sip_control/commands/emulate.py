@@ -1,0 +1,93 @@
+"""``sip emulate``: the cart's controller board, emulated behind a pseudo-terminal."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+import time
+
+HELP = "emulate the cart's controller board on a pseudo-terminal (for plant_bridge without hardware)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--port-link", metavar="PATH", help="also make a symbolic link to the pty at PATH")
+    p.add_argument("--alpha0", type=float, default=180.0, help="initial pendulum angle (deg, 0 upright; 180)")
+    p.add_argument("--x0", type=float, default=0.0, help="initial cart position (m)")
+    p.add_argument("--config", metavar="FILE", help="params file (default: config/sip.yaml)")
+    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until Ctrl-C)")
+    p.add_argument("--log-period", type=float, default=1.0, help="seconds between log lines (0: none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
+    f = p.add_argument_group("fault injection")
+    f.add_argument("--drop", type=float, default=0.0, metavar="P", help="drop each state frame with probability P")
+    f.add_argument("--corrupt", type=float, default=0.0, metavar="P",
+                   help="corrupt one byte of a frame with probability P")
+    f.add_argument("--delay", type=float, default=0.0, metavar="MS", help="delay every state frame by MS ms")
+    f.add_argument("--stuck", choices=("cart", "pendulum"), help="freeze that encoder")
+    f.add_argument("--silent-after", type=float, default=0.0, metavar="S",
+                   help="stop sending anything after S seconds (0: never); SIGUSR1 toggles it too")
+    f.add_argument("--amp-fault-after", type=float, default=0.0, metavar="S",
+                   help="report an amplifier fault after S seconds (0: never)")
+
+
+def _line(t: float, snap: dict) -> str:
+    from sip_plant.protocol import Status
+
+    x, a, _, _ = snap["X"]
+    a = (a + math.pi) % (2 * math.pi) - math.pi
+    st = snap["stats"]
+    return (
+        f"t={t:7.2f}s x={x:+.4f}m alpha={math.degrees(a):+7.2f}deg V={snap['voltage']:+6.2f}V "
+        f"status=[{Status.describe(snap['status'])}] commands={st['commands']} states={st['states']} "
+        f"bad_rx={snap['bad_frames']} overflow={snap['tx_overflow']}"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from sip_plant.emulator import Faults, make_emulator
+    from sip_plant.params import ParameterError
+
+    try:
+        faults = Faults(drop=args.drop, corrupt=args.corrupt, delay=args.delay * 1e-3, stuck=args.stuck)
+        emu = make_emulator(
+            X0=[args.x0, math.radians(args.alpha0), 0.0, 0.0], faults=faults, link=args.port_link,
+            config=args.config, seed=args.seed,
+        )
+    except (ValueError, ParameterError, OSError) as e:
+        print(f"sip emulate: {e}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def toggle_silent(*_: object) -> None:
+        faults.silent = not faults.silent
+        print(f"emulator: silent={faults.silent}", flush=True)
+
+    signal.signal(signal.SIGUSR1, toggle_silent)
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    emu.start()
+    print(f"emulator: port {emu.port}" + (f" (link {args.port_link})" if args.port_link else ""), flush=True)
+    t0 = time.monotonic()
+    next_log = t0 + args.log_period if args.log_period > 0 else math.inf
+    try:
+        while not stop.is_set():
+            t = time.monotonic() - t0
+            if args.duration and t >= args.duration:
+                break
+            if args.silent_after and t >= args.silent_after and not faults.silent:
+                faults.silent = True
+                print("emulator: silent", flush=True)
+            if args.amp_fault_after and t >= args.amp_fault_after and not faults.amp_fault:
+                faults.amp_fault = True
+                print("emulator: amplifier fault", flush=True)
+            if time.monotonic() >= next_log:
+                print("emulator: " + _line(t, emu.snapshot()), flush=True)
+                next_log += args.log_period
+            stop.wait(0.02)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.stop()
+    print("emulator: " + _line(time.monotonic() - t0, emu.snapshot()), flush=True)
+    return 0

@@ -1,0 +1,514 @@
+"""An emulator of the cart's controller board, behind a pseudo-terminal.
+
+:class:`Device` is the board's logic, pure and driven by the caller's clock:
+it integrates the plant model (:class:`sip_plant.integrate.Plant`) in steps
+of the state period, quantizes the encoders, applies the watchdog, the limit
+switches and the amplifier limit of ``docs/protocol.md``, and injects faults
+(:class:`Faults`). :class:`Emulator` runs a :class:`Device` in real time on a
+thread, behind a pseudo-terminal (``os.openpty``) whose slave end a host
+opens like a USB serial port.
+
+Encoders: cart ``counts = round(x / cart_resolution)``, zero where the cart
+was at power-up; pendulum ``counts = round(theta / pendulum_resolution)``
+with ``theta = alpha + pi`` (minus the whole turns that make it zero hanging
+down at power-up), so a host recovers ``alpha = theta - pi``.
+"""
+
+from __future__ import annotations
+
+import collections
+import errno
+import math
+import os
+import random
+import select
+import threading
+import time
+import tty
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import protocol as pr
+from .integrate import Plant
+from .params import Limits, PlantParams
+
+__all__ = ["Faults", "Device", "Emulator", "CART_RESOLUTION", "PENDULUM_RESOLUTION"]
+
+#: Quanser IP02 encoder resolutions (MODEL.md): m/count and rad/count.
+CART_RESOLUTION = 2.275e-5
+PENDULUM_RESOLUTION = 2 * math.pi / 4096
+
+DEFAULT_WATCHDOG_MS = 100
+DEFAULT_PERIOD_US = 2000
+_MAX_CATCH_UP = 50  # state periods integrated at most in one step when late
+
+
+@dataclass
+class Faults:
+    """Faults the emulator injects; change the attributes at any time.
+
+    Attributes
+    ----------
+    drop : float
+        Probability that a STATE frame is not sent (0..1).
+    corrupt : float
+        Probability that a sent frame has one byte changed (0..1).
+    delay : float
+        Extra delay of every STATE frame (s).
+    stuck : str or None
+        ``"cart"`` or ``"pendulum"``: that encoder's count is frozen.
+    silent : bool
+        Send nothing at all (the board has hung).
+    amp_fault : bool
+        The amplifier reports a fault (the motor is off).
+    """
+
+    drop: float = 0.0
+    corrupt: float = 0.0
+    delay: float = 0.0
+    stuck: str | None = None
+    silent: bool = False
+    amp_fault: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("drop", "corrupt"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"faults.{name}: a probability in [0, 1], got {v!r}")
+        if self.delay < 0:
+            raise ValueError(f"faults.delay: must be >= 0 s, got {self.delay!r}")
+        if self.stuck not in (None, "cart", "pendulum"):
+            raise ValueError(f"faults.stuck: 'cart', 'pendulum' or None, got {self.stuck!r}")
+
+
+@dataclass
+class DeviceStats:
+    """Counters of the device side.
+
+    Attributes
+    ----------
+    commands : int
+        Valid COMMAND frames applied.
+    rejected : int
+        COMMAND frames with a non-finite voltage, or outside a session.
+    hellos : int
+        HELLO frames answered.
+    states : int
+        STATE frames sent (after drops).
+    dropped : int
+        STATE frames dropped by fault injection.
+    corrupted : int
+        Frames corrupted by fault injection.
+    watchdog_trips : int
+        Times the watchdog cut the motor.
+    """
+
+    commands: int = 0
+    rejected: int = 0
+    hellos: int = 0
+    states: int = 0
+    dropped: int = 0
+    corrupted: int = 0
+    watchdog_trips: int = 0
+
+
+class Device:
+    """The board's logic: protocol, watchdog, limit switches, plant.
+
+    Parameters
+    ----------
+    p : PlantParams
+    limits : Limits
+        Amplifier limit (``max_voltage``) and track (end stops).
+    X0 : array_like, shape (4,)
+        Initial state ``[x, alpha, xdot, alphadot]`` (m, rad, m/s, rad/s);
+        default hanging at rest.
+    now : float
+        The caller's clock at power-up (s).
+    device_id : int
+    cart_resolution, pendulum_resolution : float
+        Encoder resolutions (m/count, rad/count).
+    limit_switch : float, optional
+        The switches close at ``|x| >= limit_switch`` (m); default 5 mm
+        inside the end stops.
+    faults : Faults, optional
+    seed : int
+        Seed of the fault injection's random numbers.
+
+    Attributes
+    ----------
+    plant : Plant
+    voltage : float
+        Voltage applied to the motor now (V).
+    status : int
+        :class:`sip_plant.protocol.Status` bits of the last sample.
+    session : bool
+        A HELLO has opened a session.
+    history : deque of (t, voltage, status)
+        The last samples, for tests and logs.
+    """
+
+    def __init__(
+        self,
+        p: PlantParams,
+        limits: Limits,
+        X0: np.ndarray | None = None,
+        now: float = 0.0,
+        device_id: int = 0x51500001,
+        cart_resolution: float = CART_RESOLUTION,
+        pendulum_resolution: float = PENDULUM_RESOLUTION,
+        limit_switch: float | None = None,
+        faults: Faults | None = None,
+        seed: int = 0,
+    ) -> None:
+        X0 = np.array([0.0, math.pi, 0.0, 0.0] if X0 is None else X0, dtype=float)
+        self.limits = limits
+        self.device_id = device_id
+        self.cart_resolution = cart_resolution
+        self.pendulum_resolution = pendulum_resolution
+        self.limit_switch = limits.track - 0.005 if limit_switch is None else limit_switch
+        self.faults = faults or Faults()
+        self.stats = DeviceStats()
+        self.decoder = pr.StreamDecoder(accept=(pr.Hello.TYPE, pr.Command.TYPE))
+        self._rng = random.Random(seed)
+        self._tx = pr.FrameEncoder()
+        self._t0 = now
+        self._period_us = DEFAULT_PERIOD_US
+        self.watchdog_ms = DEFAULT_WATCHDOG_MS
+        self._set_plant(p, X0)
+        # pendulum encoder: zero hanging down at power-up
+        self._theta_offset = 2 * math.pi * round((X0[1] + math.pi) / (2 * math.pi))
+        self._stuck_counts: dict[str, int] = {}
+        self._t_plant = now
+        self.session = False
+        self._last_cmd = now
+        self._cmd_voltage = 0.0
+        self._cmd_enable = False
+        self._ack_seq = 0
+        self._cmd_seen = False
+        self._tripped = False
+        self.voltage = 0.0
+        self.status = 0
+        self.last_command: pr.Command | None = None
+        self.last_state: pr.State | None = None
+        self.history: collections.deque = collections.deque(maxlen=50_000)
+
+    def _set_plant(self, p: PlantParams, X: np.ndarray) -> None:
+        n = max(1, math.ceil(self._period_us / 1000))
+        self._steps = n
+        self.plant = Plant(p, X, self._period_us * 1e-6 / n, self.limits, end_stops=True)
+
+    # -- what a host sees -------------------------------------------------
+
+    @property
+    def period(self) -> float:
+        """State period (s)."""
+        return self._period_us * 1e-6
+
+    @property
+    def next_due(self) -> float:
+        """Clock time (s) at which the next state period ends."""
+        return self._t_plant + self.period
+
+    def counts(self) -> tuple[int, int]:
+        """The encoder counts of the current state (cart, pendulum)."""
+        X = self.plant.X
+        c = int(round(X[0] / self.cart_resolution))
+        q = int(round((X[1] + math.pi - self._theta_offset) / self.pendulum_resolution))
+        out = {"cart": c, "pendulum": q}
+        for name in ("cart", "pendulum"):
+            if self.faults.stuck == name:
+                out[name] = self._stuck_counts.setdefault(name, out[name])
+            else:
+                self._stuck_counts.pop(name, None)
+        return out["cart"], out["pendulum"]
+
+    # -- input -------------------------------------------------------------
+
+    def receive(self, data: bytes, now: float) -> list[bytes]:
+        """Consume bytes from the host; return frames to send at once.
+
+        Parameters
+        ----------
+        data : bytes
+            Any chunk of the host's stream.
+        now : float
+            Clock (s).
+        """
+        out: list[bytes] = []
+        for msg in self.decoder.feed(data):
+            if isinstance(msg, pr.Hello):
+                out += self._hello(msg, now)
+            elif isinstance(msg, pr.Command):
+                self._command(msg, now)
+        return out
+
+    def _hello(self, msg: pr.Hello, now: float) -> list[bytes]:
+        self.stats.hellos += 1
+        ok = msg.version == pr.PROTOCOL_VERSION
+        self._cmd_voltage, self._cmd_enable, self._cmd_seen, self._tripped = 0.0, False, False, False
+        self._ack_seq = 0
+        if ok:
+            self.watchdog_ms = DEFAULT_WATCHDOG_MS if msg.watchdog_ms == 0 else min(1000, max(10, msg.watchdog_ms))
+            period = DEFAULT_PERIOD_US if msg.state_period_us == 0 else min(50_000, max(1000, msg.state_period_us))
+            if period != self._period_us:
+                self._period_us = period
+                self._set_plant(self.plant.p, self.plant.X)
+        self.session = ok
+        self._last_cmd = now
+        self._tx = pr.FrameEncoder()
+        ack = pr.HelloAck(
+            pr.PROTOCOL_VERSION,
+            self.device_id,
+            self.cart_resolution,
+            self.pendulum_resolution,
+            self.watchdog_ms,
+            self._period_us,
+            self.limits.voltage,
+        )
+        return [self._send(ack)]
+
+    def _command(self, msg: pr.Command, now: float) -> None:
+        if not self.session or not math.isfinite(msg.voltage):
+            self.stats.rejected += 1
+            return
+        self.stats.commands += 1
+        self.last_command = msg
+        self._last_cmd = now
+        self._ack_seq = msg.seq
+        self._cmd_seen = True
+        self._tripped = False
+        self._cmd_enable = msg.enable
+        self._cmd_voltage = max(-self.limits.voltage, min(self.limits.voltage, msg.voltage))
+
+    # -- output ------------------------------------------------------------
+
+    def _send(self, msg: pr.Message) -> bytes:
+        _, data = self._tx.encode(msg)
+        if self.faults.corrupt and self._rng.random() < self.faults.corrupt:
+            b = bytearray(data)
+            i = self._rng.randrange(1, len(b) - 1)
+            b[i] = self._rng.choice([v for v in range(1, 256) if v != b[i]])
+            data = bytes(b)
+            self.stats.corrupted += 1
+        return data
+
+    def _apply(self, now: float) -> None:
+        """Decide the voltage for the next period: watchdog, fault, switches."""
+        X = self.plant.X
+        left = X[0] <= -self.limit_switch
+        right = X[0] >= self.limit_switch
+        if self.session and not self._tripped and now - self._last_cmd > self.watchdog_ms * 1e-3:
+            self._tripped = True
+            self.stats.watchdog_trips += 1
+        enabled = self.session and self._cmd_enable and not self._tripped and not self.faults.amp_fault
+        v = self._cmd_voltage if enabled else 0.0
+        if (left and v < 0) or (right and v > 0):
+            v = 0.0
+        self.voltage = v
+        S = pr.Status
+        self.status = (
+            (S.LIMIT_LEFT if left else 0)
+            | (S.LIMIT_RIGHT if right else 0)
+            | (S.AMP_FAULT if self.faults.amp_fault else 0)
+            | (S.WATCHDOG if self._tripped else 0)
+            | (S.MOTOR_ENABLED if enabled else 0)
+            | (S.COMMAND_SEEN if self._cmd_seen else 0)
+        )
+
+    def step(self, now: float) -> list[bytes]:
+        """Advance the plant to ``now`` in whole state periods; return the STATE frame(s) due.
+
+        Returns
+        -------
+        list of bytes
+            One STATE frame if at least one period elapsed and a session is
+            open (none when dropped or silent), else nothing.
+        """
+        n = int((now - self._t_plant) / self.period)
+        if n <= 0:
+            return []
+        self._t_plant += n * self.period
+        for _ in range(min(n, _MAX_CATCH_UP)):
+            self._apply(now)
+            self.plant.advance(self.voltage, self._steps)
+        self._apply(now)
+        self.history.append((now, self.voltage, self.status))
+        if not self.session or self.faults.silent:
+            return []
+        if self.faults.drop and self._rng.random() < self.faults.drop:
+            self.stats.dropped += 1
+            self._tx.seq = (self._tx.seq + 1) & 0xFFFF  # the frame is lost on the line
+            return []
+        c, q = self.counts()
+        t_us = int(round((now - self._t0) * 1e6)) & 0xFFFFFFFF
+        self.stats.states += 1
+        self.last_state = pr.State(t_us, c, q, self._ack_seq, self.status, self.voltage)
+        return [self._send(self.last_state)]
+
+
+class Emulator:
+    """A :class:`Device` in real time behind a pseudo-terminal, on a thread.
+
+    Parameters
+    ----------
+    device : Device
+        Its clock must be ``time.monotonic`` (``Device(..., now=time.monotonic())``).
+    link : str, optional
+        Also make a symbolic link at this path to the pty's slave.
+
+    Attributes
+    ----------
+    port : str
+        Path of the pty's slave, for the host to open.
+    tx_overflow : int
+        Frames dropped because nobody reads the port (its buffer is full).
+    on_frame : callable, optional
+        ``on_frame(kind, message, t)`` is called on the thread for each
+        chunk of input that brought valid commands (``"rx"``, the last
+        :class:`~sip_plant.protocol.Command`) and for every STATE written
+        (``"tx"``), with the ``time.monotonic`` instant (for latency
+        measurements).
+    """
+
+    def __init__(self, device: Device, link: str | None = None) -> None:
+        self.device = device
+        self.lock = threading.Lock()
+        self.tx_overflow = 0
+        self.on_frame = None
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        self.port = os.ttyname(self._slave)
+        self.link = link
+        if link:
+            if os.path.islink(link):
+                os.unlink(link)
+            os.symlink(self.port, link)
+        self._delayed: collections.deque = collections.deque()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sip-emulator", daemon=True)
+
+    def start(self) -> Emulator:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the thread and close the pty (and remove the link)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        if self.link and os.path.islink(self.link):
+            os.unlink(self.link)
+
+    def __enter__(self) -> Emulator:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _write(self, data: bytes) -> None:
+        try:
+            os.write(self._master, data)
+        except BlockingIOError:
+            self.tx_overflow += 1
+        except OSError as e:
+            if e.errno not in (errno.EIO, errno.EAGAIN):
+                raise
+
+    def _emit(self, frames: list[bytes], now: float, delay: float) -> None:
+        for f in frames:
+            if delay > 0:
+                self._delayed.append((now + delay, f))
+            else:
+                self._write(f)
+
+    def _run(self) -> None:
+        dev = self.device
+        while not self._stop.is_set():
+            now = time.monotonic()
+            with self.lock:
+                next_tick = dev.next_due
+            wake = next_tick if not self._delayed else min(next_tick, self._delayed[0][0])
+            try:
+                r, _, _ = select.select([self._master], [], [], max(0.0, wake - now))
+            except (OSError, ValueError):
+                return
+            if r:
+                try:
+                    data = os.read(self._master, 4096)
+                except BlockingIOError:
+                    data = b""
+                except OSError:
+                    data = b""
+                    time.sleep(0.01)
+                if data:
+                    t = time.monotonic()
+                    with self.lock:
+                        n_before = dev.stats.commands
+                        replies = dev.receive(data, t)
+                        if self.on_frame and dev.stats.commands != n_before:
+                            self.on_frame("rx", dev.last_command, t)
+                    if not dev.faults.silent:
+                        self._emit(replies, t, 0.0)
+            now = time.monotonic()
+            if now >= next_tick:
+                with self.lock:
+                    frames = dev.step(now)
+                self._emit(frames, now, dev.faults.delay)
+                if frames and self.on_frame and not dev.faults.delay:
+                    self.on_frame("tx", dev.last_state, time.monotonic())
+            while self._delayed and self._delayed[0][0] <= time.monotonic():
+                self._write(self._delayed.popleft()[1])
+
+    # -- for tests and logs ------------------------------------------------
+
+    def snapshot(self) -> dict:
+        """The device's state now: X, voltage, status, counts and counters."""
+        with self.lock:
+            dev = self.device
+            return {
+                "X": dev.plant.X.copy(),
+                "voltage": dev.voltage,
+                "status": dev.status,
+                "session": dev.session,
+                "counts": dev.counts(),
+                "stats": dict(dev.stats.__dict__),
+                "bad_frames": dev.decoder.stats.bad,
+                "tx_overflow": self.tx_overflow,
+            }
+
+
+def make_emulator(
+    X0: np.ndarray | None = None,
+    faults: Faults | None = None,
+    link: str | None = None,
+    config: str | None = None,
+    **device_options: object,
+) -> Emulator:
+    """An :class:`Emulator` with the parameters of ``config/sip.yaml``.
+
+    Parameters
+    ----------
+    X0 : array_like, shape (4,), optional
+        Initial state (default hanging at rest).
+    faults : Faults, optional
+    link : str, optional
+        Path of a symbolic link to the pty.
+    config : str, optional
+        Another params file.
+    **device_options
+        Passed to :class:`Device`.
+    """
+    from .params import load_limits, load_params
+
+    dev = Device(load_params(config), load_limits(config), X0, time.monotonic(), faults=faults,
+                 **device_options)  # type: ignore[arg-type]
+    return Emulator(dev, link)
+
