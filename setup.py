@@ -26,6 +26,7 @@ setup(
     entry_points={
         "console_scripts": [
             "sip = sip_control.cli:main",
+            "recorder = sip_control.nodes.recorder:main",
         ],
     },
 )
