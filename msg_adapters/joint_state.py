@@ -76,12 +76,15 @@ def state_to_msg(X: np.ndarray, t: float, Fc: float = 0.0) -> JointState:
     return msg
 
 
-def msg_to_state(msg: Any) -> tuple[float, np.ndarray]:
+def msg_to_state(msg: Any, allow_nonfinite: bool = False) -> tuple[float, np.ndarray]:
     """Decode and validate a JointState.
 
     Parameters
     ----------
     msg : sensor_msgs.msg.JointState
+    allow_nonfinite : bool
+        Return NaN or infinite values instead of rejecting them (for the
+        supervisor, which treats them as a fault rather than a broken message).
 
     Returns
     -------
@@ -110,14 +113,14 @@ def msg_to_state(msg: Any) -> tuple[float, np.ndarray]:
         raise MessageError(f"JointState: effort has {len(msg.effort)} values for {n} names")
     i, j = idx
     vals = (msg.position[i], msg.position[j], msg.velocity[i], msg.velocity[j])
-    if not all(math.isfinite(v) for v in vals):
+    if not allow_nonfinite and not all(math.isfinite(v) for v in vals):
         raise MessageError(f"JointState: non-finite value in {vals}")
     return stamp_to_sec(msg.header.stamp), np.array(vals, dtype=float)
 
 
-def try_msg_to_state(msg: Any) -> tuple[float, np.ndarray] | None:
+def try_msg_to_state(msg: Any, allow_nonfinite: bool = False) -> tuple[float, np.ndarray] | None:
     """:func:`msg_to_state`, returning None for a broken message (for counting drops)."""
     try:
-        return msg_to_state(msg)
+        return msg_to_state(msg, allow_nonfinite)
     except (MessageError, TypeError, AttributeError):
         return None

@@ -1,0 +1,203 @@
+"""The ``supervisor`` node: the only node that commands the plant.
+
+Wires :class:`sip_control.supervisor.Supervisor` to the topics.
+
+Topics and services
+-------------------
+subscribes ``/sip/joint_states``, ``/sip/swingup/voltage``,
+``/sip/stabilizer/voltage``; publishes ``/sip/voltage`` (V, clamped),
+``/sip/mode`` (std_msgs/String, reliable, transient local: a late subscriber
+gets the current mode), ``/diagnostics`` (``sip/supervisor``); services
+(std_srvs/Trigger) ``/sip/supervisor/start``, ``/sip/supervisor/stop``,
+``/sip/supervisor/reset``.
+
+Ordering: one answer per state
+------------------------------
+The supervisor answers every JointState it receives exactly once on
+``/sip/voltage``. A state is first given to the core (faults, catch,
+release), which decides the active controller for it; the answer is then
+published as soon as that controller's voltage *for that state* is at hand,
+whichever of the two messages arrived first. In ``idle`` and ``fault`` the
+answer (0 V) goes out at once.
+
+- Lockstep (``use_sim_time`` true): the controllers answer every state once,
+  in order, so the n-th voltage of a controller is its answer to the n-th
+  state; the supervisor waits until the active controller has sent as many
+  voltages as the supervisor has received states. This gives exactly the
+  in-process sequence, including at a catch or release.
+- Real time: the answer is the first voltage of the active controller that
+  arrived since the previous answer (a late controller simply lags).
+
+If the active controller does not answer a state within
+``controller_timeout`` (wall seconds), the supervisor faults and answers
+0 V. A timer (wall clock, 100 Hz) also checks for a stale state
+(``state_timeout``, on the node's clock, so never in lockstep while the
+plant waits).
+
+Parameters: the thresholds of :class:`~sip_control.supervisor.SupervisorConfig`
+(``voltage_limit`` defaults to ``limits.voltage``, ``soft_limit`` to
+``limits.track - 0.05``), changeable at run time; ``controller_timeout`` (s);
+``autostart`` (start at the first state).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+from std_srvs.srv import Trigger
+
+from msg_adapters.diagnostics import ERROR, OK, diagnostic_array
+from msg_adapters.joint_state import try_msg_to_state
+from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
+from msg_adapters.scalar import float_to_msg, mode_to_msg
+from sip_control.nodes.tunable import Tunable
+from sip_control.supervisor import FAULT, Supervisor, SupervisorConfig
+from sip_plant.nodes.ros_params import declare_model
+from sip_plant.nodes.spin import spin_node
+
+__all__ = ["SupervisorNode", "main"]
+
+CONTROLLERS = ("swingup", "stabilizer")
+
+_DESCRIPTIONS = {
+    "voltage_limit": "clamp of the forwarded voltage (V)",
+    "soft_limit": "fault when |x| exceeds it while running (m)",
+    "state_timeout": "fault when no JointState arrived for this long while running (s)",
+    "catch_angle": "catch region |alpha| < catch_angle (rad)",
+    "catch_rate": "catch region |alphadot| < catch_rate (rad/s)",
+    "release_angle": "back to swing-up when |alpha| > release_angle (rad), >= catch_angle",
+    "swing_up": "a swing-up controller is running (else start needs the catch region)",
+}
+
+
+class SupervisorNode(Node):
+    """The supervisor; see the module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__("supervisor")
+        _, limits = declare_model(self)
+        defaults = SupervisorConfig(voltage_limit=limits.voltage, soft_limit=limits.track - 0.05, swing_up=False)
+        for name, text in _DESCRIPTIONS.items():
+            self.declare_parameter(name, getattr(defaults, name), ParameterDescriptor(description=text))
+        self.controller_timeout = self.declare_parameter("controller_timeout", 0.5, ParameterDescriptor(
+            description="fault when the active controller does not answer a state within this (wall s)")).value
+        self.autostart = self.declare_parameter("autostart", False, ParameterDescriptor(
+            description="start at the first state received", read_only=True)).value
+        self.lockstep = self.get_parameter("use_sim_time").value
+        self.cfg = Tunable(self, tuple(_DESCRIPTIONS), SupervisorConfig.from_mapping)
+        self.sup = Supervisor(self.cfg.current)
+
+        self.n_states = 0
+        self.count = dict.fromkeys(CONTROLLERS, 0)
+        self.latest: dict[str, float | None] = dict.fromkeys(CONTROLLERS, None)
+        self.fresh = dict.fromkeys(CONTROLLERS, False)
+        self.pending = False
+        self.pending_since = 0.0
+        self.answered = 0
+        self.dropped = 0
+        self.last_mode = None
+
+        self.pub_u = self.create_publisher(Float64, "/sip/voltage", CONTROL_QOS)
+        self.pub_mode = self.create_publisher(String, "/sip/mode", LATCHED_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.create_subscription(JointState, "/sip/joint_states", self.on_state, CONTROL_QOS)
+        for c in CONTROLLERS:
+            self.create_subscription(Float64, f"/sip/{c}/voltage", lambda m, c=c: self.on_voltage(c, m),
+                                     CONTROL_QOS)
+        for name, op in (("start", self.sup.start), ("stop", self.sup.stop), ("reset", self.sup.reset)):
+            self.create_service(Trigger, f"/sip/supervisor/{name}", lambda req, res, op=op: self.on_trigger(op, res))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.01, self.watch, clock=steady)
+        self.create_timer(1.0, self.publish_diagnostics, clock=steady)
+        self.publish_mode()
+        self.get_logger().info(f"supervisor ready ({'lockstep' if self.lockstep else 'real time'})")
+
+    def now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def on_state(self, msg: JointState) -> None:
+        decoded = try_msg_to_state(msg, allow_nonfinite=True)
+        if decoded is None:
+            self.dropped += 1
+            return
+        self.n_states += 1
+        self.sup.config = self.cfg.current
+        self.sup.observe(self.now(), decoded[1])
+        if self.autostart and self.n_states == 1:
+            ok, text = self.sup.start()
+            self.get_logger().info(f"autostart: {text}")
+        if not self.pending:
+            self.pending_since = time.monotonic()
+        self.pending = True
+        self.try_answer()
+
+    def on_voltage(self, name: str, msg: Float64) -> None:
+        self.count[name] += 1
+        self.latest[name] = float(msg.data)   # NaN or inf passes on: the core faults on it
+        self.fresh[name] = True
+        if self.pending and name == self.sup.active:
+            self.try_answer()
+
+    def try_answer(self) -> None:
+        active = self.sup.active
+        if active is not None:
+            ready = self.count[active] >= self.n_states if self.lockstep else self.fresh[active]
+            if not ready:
+                return
+        self.answer()
+
+    def answer(self) -> None:
+        u, mode, _ = self.sup.command(self.latest["swingup"], self.latest["stabilizer"])
+        self.pub_u.publish(float_to_msg(u))
+        self.pending = False
+        self.fresh = dict.fromkeys(CONTROLLERS, False)
+        self.answered += 1
+        if mode != self.last_mode:
+            self.publish_mode()
+
+    def watch(self) -> None:
+        if self.pending and time.monotonic() - self.pending_since > self.controller_timeout:
+            self.sup.fault(f"no command from {self.sup.active} within {self.controller_timeout} s")
+            self.answer()
+        if self.sup.check_stale(self.now()):
+            self.publish_mode()
+
+    def on_trigger(self, op, response: Trigger.Response) -> Trigger.Response:
+        response.success, response.message = op()
+        self.get_logger().info(f"{op.__name__}: {response.message}")
+        self.publish_mode()
+        return response
+
+    def publish_mode(self) -> None:
+        self.last_mode = self.sup.mode
+        self.pub_mode.publish(mode_to_msg(self.sup.mode))
+        if self.sup.mode == FAULT:
+            self.get_logger().error(f"fault: {self.sup.reason}")
+        self.publish_diagnostics()
+
+    def publish_diagnostics(self) -> None:
+        values = {"mode": self.sup.mode, "reason": self.sup.reason, "states": self.n_states,
+                  "answered": self.answered, "dropped": self.dropped,
+                  "faults": sum(1 for t in self.sup.transitions if t[2] == FAULT)}
+        values.update({f"{c}_commands": n for c, n in self.count.items()})
+        level = ERROR if self.sup.mode == FAULT else OK
+        t = self.now()
+        self.pub_diag.publish(diagnostic_array(t if math.isfinite(t) else 0.0, "sip/supervisor", level,
+                                               f"{self.sup.mode}: {self.sup.reason}", values))
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the supervisor until Ctrl-C or shutdown."""
+    sys.exit(spin_node(SupervisorNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,328 @@
+"""The ``plant_sim`` node: the simulated cart-pendulum, in real time or in lockstep.
+
+Wraps :class:`sip_plant.integrate.Plant` (RK4 at ``dt``, amplifier
+saturation, end stops) with the parameters ``model.*`` and ``limits.*`` of
+the shared section of ``config/sip.yaml``.
+
+Topics
+------
+publishes ``/sip/joint_states`` (one state per sample, ``header.stamp`` =
+plant time), ``/sip/applied_voltage`` (the saturated voltage held over the
+next interval, one per sample), ``/diagnostics`` (``sip/plant_sim``: counts of
+samples, commands, stale steps, end-stop hits, disturbances), and in
+lockstep ``/clock``; subscribes ``/sip/voltage`` (V, zero-order hold) and
+``/sip/disturbance``.
+
+Parameters
+----------
+``rate`` (Hz, 500), ``dt`` (s, 0.001; ``1/rate`` must be a multiple of it),
+``clock`` (``realtime`` | ``lockstep``), ``initial_state`` ([x, alpha, xdot,
+alphadot]), ``duration`` (s of plant time, 0 = unbounded; the node exits at
+the end), ``end_stops`` (bool), ``disturbance_kind`` (``angle`` | ``rate``),
+``lockstep_subscribers``, ``lockstep_settle``, ``lockstep_timeout``,
+``stats_file`` (JSON of the loop figures, written at exit; empty = none).
+
+Clocks
+------
+Real time: a wall-clock timer at ``rate``; at each tick the plant integrates
+one sample period with the last command received (held) and publishes the
+new state, stamped with the wall clock. A tick with no command since the
+previous tick is a *stale step*; the latency is the wall time from
+publishing a state to the next command.
+
+Lockstep: the plant publishes ``/clock`` = t_k and state k (stamp
+``t_k = k / rate``), then waits for the answer. Matching rule: the
+supervisor answers every state exactly once, in order, so the n-th message
+on ``/sip/voltage`` answers the n-th state published (reliable, keep-last
+QoS: none is lost). Only then does the plant integrate one period with that
+command and publish state k+1, so the run is the same on a loaded machine as
+on an idle one, and equals :func:`sip_plant.integrate.simulate`. The first
+state is published only once ``lockstep_subscribers`` subscribers of
+``/sip/joint_states`` and a publisher of ``/sip/voltage`` are matched, plus
+``lockstep_settle`` seconds (wall) for the rest of the graph to connect. If
+no answer comes within ``lockstep_timeout`` (wall) the step is taken with
+the held command and counted stale; the late answer, when it comes, is
+recognized by its count and discarded. With ``duration`` set, the plant
+stops after the answer to the last state (``duration * rate`` periods).
+
+Disturbance
+-----------
+A value on ``/sip/disturbance`` is applied before the next integration step
+as a pulse like the seed's section 3.5.3 (a 1.5 degree angular pulse, after
+which the angle's largest excursion equals the pulse): with
+``disturbance_kind = angle`` (default) the value (rad) is added to alpha, the
+pendulum being knocked to a new angle in a time short against the sample
+period (an impulsive displacement, rates unchanged); with ``rate`` it is
+added to alphadot (rad/s), the effect of an impulsive torque on the pendulum
+(a tap), of angular impulse ``Jp * value``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from msg_adapters.diagnostics import OK, WARN, diagnostic_array
+from msg_adapters.joint_state import sec_to_stamp, stamp_to_sec, state_to_msg
+from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
+from msg_adapters.scalar import float_to_msg, try_msg_to_float
+from sip_plant.integrate import Plant, steps_per_sample
+from sip_plant.loopstats import format_summary, loop_summary
+from sip_plant.model import motor_force
+from sip_plant.nodes.ros_params import declare_model
+from sip_plant.nodes.spin import spin_node
+
+__all__ = ["PlantSimNode", "main"]
+
+CLOCKS = ("realtime", "lockstep")
+DISTURBANCES = {"angle": 1, "rate": 3}
+
+
+class PlantSimNode(Node):
+    """The simulated plant; see the module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__("plant_sim")
+        self.p, self.limits = declare_model(self)
+        d = ParameterDescriptor
+        rate = self.declare_parameter("rate", 500.0, d(description="sample rate (Hz)", read_only=True)).value
+        dt = self.declare_parameter("dt", 1e-3, d(description="RK4 step (s); 1/rate a multiple of it",
+                                                  read_only=True)).value
+        self.mode = self.declare_parameter("clock", "realtime", d(
+            description="realtime: wall-clock timer; lockstep: wait for each command",
+            additional_constraints="realtime | lockstep", read_only=True)).value
+        X0 = self.declare_parameter("initial_state", [0.0, 0.0, 0.0, 0.0], d(
+            description="initial [x (m), alpha (rad), xdot (m/s), alphadot (rad/s)]", read_only=True)).value
+        self.duration = self.declare_parameter("duration", 0.0, d(
+            description="plant time to run (s), 0 = unbounded", read_only=True)).value
+        end_stops = self.declare_parameter("end_stops", True, d(description="model the track's end stops",
+                                                                read_only=True)).value
+        self.dist_kind = self.declare_parameter("disturbance_kind", "angle", d(
+            description="/sip/disturbance adds to alpha (rad) or to alphadot (rad/s)",
+            additional_constraints="angle | rate")).value
+        self.lock_subs = self.declare_parameter("lockstep_subscribers", 2, d(
+            description="lockstep: subscribers of /sip/joint_states to wait for",
+            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)], read_only=True)).value
+        self.lock_settle = self.declare_parameter("lockstep_settle", 0.5, d(
+            description="lockstep: wall seconds to wait after discovery", read_only=True)).value
+        self.lock_timeout = self.declare_parameter("lockstep_timeout", 5.0, d(
+            description="lockstep: wall seconds to wait for an answer", read_only=True)).value
+        self.stats_file = self.declare_parameter("stats_file", "", d(
+            description="write the loop figures (JSON) here at exit", read_only=True)).value
+        if self.mode not in CLOCKS:
+            raise ValueError(f"clock must be one of {CLOCKS}, got {self.mode!r}")
+        if self.dist_kind not in DISTURBANCES:
+            raise ValueError(f"disturbance_kind must be one of {tuple(DISTURBANCES)}, got {self.dist_kind!r}")
+        if not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"rate must be > 0 Hz, got {rate!r}")
+        if len(X0) != 4 or not all(math.isfinite(v) for v in X0):
+            raise ValueError(f"initial_state must be 4 finite values, got {list(X0)}")
+        self.rate = rate
+        self.period = 1.0 / rate
+        self.n_steps = steps_per_sample(self.period, dt)
+        self.K = int(round(self.duration * rate)) if self.duration > 0 else None
+        self.plant = Plant(self.p, np.array(X0, dtype=float), dt, self.limits, end_stops)
+
+        self.k = 0                 # index of the last published state
+        self.u = 0.0               # held command (V)
+        self.fresh = False         # a command arrived since the last step
+        self.n_published = 0
+        self.n_answers = 0
+        self.commands = 0
+        self.dropped = 0
+        self.late = 0
+        self.stale = 0
+        self.hits = 0
+        self.disturbances = 0
+        self.pending = None        # disturbance state increment for the next step
+        self.t_pub = 0.0           # wall time of the last state's publication (perf_counter)
+        self.answered = True
+        self.latencies: list[float] = []
+        self.fresh_log: list[bool] = []
+        self.started = False
+        self.done = False
+        self._settle_since = None
+        self._wait_since = 0.0
+
+        self.pub_state = self.create_publisher(JointState, "/sip/joint_states", CONTROL_QOS)
+        self.pub_applied = self.create_publisher(Float64, "/sip/applied_voltage", CONTROL_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.create_subscription(Float64, "/sip/voltage", self.on_voltage, CONTROL_QOS)
+        self.create_subscription(Float64, "/sip/disturbance", self.on_disturbance, CONTROL_QOS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0, self.publish_diagnostics, clock=steady)
+        if self.mode == "lockstep":
+            self.pub_clock = self.create_publisher(ClockMsg, "/clock", CONTROL_QOS)
+            self.create_timer(0.02, self.lockstep_watch, clock=steady)
+        else:
+            self.publish_state()
+            self.create_timer(self.period, self.realtime_tick)
+        self.get_logger().info(
+            f"plant_sim: {self.mode}, {rate:g} Hz, {self.n_steps} RK4 step(s) of {dt:g} s, X0 = {list(X0)}")
+
+    # -- common ---------------------------------------------------------------
+    def t_k(self) -> float:
+        return self.k * self.period
+
+    def publish_state(self) -> None:
+        X = self.plant.X
+        Fc = float(motor_force(X[2], self.plant.saturate(self.u), self.p))
+        if self.mode == "lockstep":
+            t = self.t_k()
+            self.pub_clock.publish(ClockMsg(clock=sec_to_stamp(t)))
+        else:
+            t = stamp_to_sec(self.get_clock().now().to_msg())
+        self.t_pub = time.perf_counter()
+        self.answered = False
+        self.pub_state.publish(state_to_msg(X, t, Fc))
+        self.n_published += 1
+
+    def step(self) -> None:
+        """Integrate one sample period with the held command, then publish the new state."""
+        self.pub_applied.publish(float_to_msg(self.plant.saturate(self.u)))
+        was = bool(self.plant.at_stop)
+        self.plant.advance(self.u, self.n_steps, self.pending)
+        self.pending = None
+        if bool(self.plant.at_stop) and not was:
+            self.hits += 1
+            self.get_logger().warning(f"end stop hit at x = {self.plant.X[0]:.4f} m")
+        self.k += 1
+        self.publish_state()
+
+    def on_voltage(self, msg: Float64) -> None:
+        u = try_msg_to_float(msg)
+        if u is None:
+            self.dropped += 1
+        else:
+            self.commands += 1
+            if not self.answered:
+                self.latencies.append(time.perf_counter() - self.t_pub)
+                self.answered = True
+        if self.mode == "realtime":
+            if u is not None:
+                self.u, self.fresh = u, True
+            return
+        # lockstep: a broken message still answers its state (the held command is used)
+        self.n_answers += 1
+        if self.n_answers < self.n_published:
+            self.late += 1
+            return
+        if u is None:
+            self.stale += 1
+        else:
+            self.u = u
+        self.fresh_log.append(u is not None)
+        self.lockstep_advance()
+
+    def on_disturbance(self, msg: Float64) -> None:
+        v = try_msg_to_float(msg)
+        if v is None:
+            self.dropped += 1
+            return
+        dX = np.zeros(4)
+        dX[DISTURBANCES[self.dist_kind]] = v
+        self.pending = dX if self.pending is None else self.pending + dX
+        self.disturbances += 1
+        self.get_logger().info(f"disturbance {v:g} ({self.dist_kind}) at t = {self.t_k():.3f} s")
+
+    # -- real time --------------------------------------------------------------
+    def realtime_tick(self) -> None:
+        if self.done:
+            return
+        if self.commands:
+            self.fresh_log.append(self.fresh)
+            if not self.fresh:
+                self.stale += 1
+        self.fresh = False
+        if self.K is not None and self.k >= self.K:
+            self.finish()
+            return
+        self.step()
+
+    # -- lockstep ---------------------------------------------------------------
+    def lockstep_watch(self) -> None:
+        now = time.monotonic()
+        if self.done:
+            return
+        if not self.started:
+            ready = (self.count_subscribers("/sip/joint_states") >= self.lock_subs
+                     and self.count_publishers("/sip/voltage") >= 1)
+            if not ready:
+                self._settle_since = None
+                return
+            if self._settle_since is None:
+                self._settle_since = now
+            if now - self._settle_since >= self.lock_settle:
+                self.started = True
+                self._wait_since = now
+                self.publish_state()
+                self.get_logger().info("lockstep: graph connected, first state published")
+            return
+        if now - self._wait_since > self.lock_timeout:
+            self.stale += 1
+            self.fresh_log.append(False)
+            self.get_logger().warning(
+                f"lockstep: no answer to state {self.k} within {self.lock_timeout} s; holding {self.u:g} V")
+            self.lockstep_advance()
+
+    def lockstep_advance(self) -> None:
+        if self.K is not None and self.k >= self.K:
+            self.pub_applied.publish(float_to_msg(self.plant.saturate(self.u)))
+            self.finish()
+            return
+        self.step()
+        self._wait_since = time.monotonic()
+
+    # -- reporting ----------------------------------------------------------------
+    def summary(self) -> dict:
+        s = loop_summary(self.latencies, self.fresh_log, self.rate)
+        s.update(clock=self.mode, published=self.n_published, commands=self.commands, dropped=self.dropped,
+                 late=self.late, end_stop_hits=self.hits, disturbances=self.disturbances, t=self.t_k())
+        return s
+
+    def publish_diagnostics(self) -> None:
+        level = WARN if (self.plant.at_stop or self.stale or self.dropped) else OK
+        msg = "at end stop" if self.plant.at_stop else ("running" if not self.done else "finished")
+        values = {k: v for k, v in self.summary().items() if not isinstance(v, float) or math.isfinite(v)}
+        values["at_stop"] = bool(self.plant.at_stop)
+        self.pub_diag.publish(diagnostic_array(self.t_k(), "sip/plant_sim", level, msg, values))
+
+    def finish(self) -> None:
+        """End of the run: report, then exit the node after letting the last messages out."""
+        if self.done:
+            return
+        self.done = True
+        self.publish_diagnostics()
+        self.get_logger().info(f"run finished at t = {self.t_k():.3f} s")
+        self.create_timer(0.5, self._exit, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _exit(self) -> None:
+        raise SystemExit(0)
+
+    def close(self) -> None:
+        """Write the loop figures (log and ``stats_file``)."""
+        s = self.summary()
+        self.get_logger().info(format_summary(s))
+        if self.stats_file:
+            with open(self.stats_file, "w") as fh:
+                json.dump(s, fh, indent=1)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the plant until its duration ends, Ctrl-C or shutdown."""
+    sys.exit(spin_node(PlantSimNode, args))
+
+
+if __name__ == "__main__":
+    main()
