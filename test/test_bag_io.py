@@ -120,6 +120,28 @@ def test_padded_joint_states_are_read(tmp_path, storage):
     np.testing.assert_array_equal(run.command.value, np.arange(len(t)))
 
 
+@pytest.mark.parametrize("storage", STORAGES)
+def test_fast_dds_serialized_joint_states_are_read(tmp_path, storage):
+    """Bytes from Fast DDS's own serializer (rmw_serialize), padding and all."""
+    serialization = pytest.importorskip("rclpy.serialization")
+    from sensor_msgs.msg import JointState
+
+    raws = []
+    for k in range(20):
+        m = JointState(name=["cart", "pendulum"], position=[0.01 * k, -0.2], velocity=[0.5, float(k)])
+        m.header.stamp.sec, m.header.stamp.nanosec = 7, 1000 * k
+        raws.append(serialization.serialize_message(m))
+    assert len(raws[0]) == len(bag.joint_state_bytes(0.0, [0, 0, 0, 0])) + 4
+    with BagWriter(tmp_path / "b", storage=storage) as w:
+        w.add_topic("/sip/joint_states", bag.JOINT_STATE)
+        for k, raw in enumerate(raws):
+            w.write("/sip/joint_states", k, raw)
+    run = read_run(tmp_path / "b")
+    assert run.padded == 20
+    np.testing.assert_array_equal(run.X[:, 3], np.arange(20.0))
+    np.testing.assert_allclose(run.t, 7 + 1e-6 * np.arange(20), atol=1e-12)
+
+
 def _unclosed_copy(tmp_path, storage: str, flushed: int, pending: int):
     """A bag whose writer flushed after `flushed` states and then died."""
     src = tmp_path / "live"
