@@ -17,6 +17,7 @@ COMMANDS = {
     "simulate": "sip_control.commands.simulate",
     "bench": "sip_control.commands.bench",
     "region": "sip_control.commands.region",
+    "calibrate": "sip_control.commands.calibrate",
     "emulate": "sip_control.commands.emulate",
 }
 
