@@ -27,6 +27,7 @@ setup(
         "console_scripts": [
             "sip = sip_control.cli:main",
             "recorder = sip_control.nodes.recorder:main",
+            "plant_bridge = sip_plant.nodes.plant_bridge:main",
         ],
     },
 )
