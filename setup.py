@@ -27,6 +27,9 @@ setup(
         "console_scripts": [
             "sip = sip_control.cli:main",
             "recorder = sip_control.nodes.recorder:main",
+            "plant_sim = sip_plant.nodes.plant_sim:main",
+            "stabilizer = sip_control.nodes.stabilizer:main",
+            "supervisor = sip_control.nodes.supervisor:main",
             "plant_bridge = sip_plant.nodes.plant_bridge:main",
         ],
     },

@@ -1,0 +1,52 @@
+"""``sip bench-loop``: latency and stale steps of the real-time node graph.
+
+For each rate, runs plant, stabilizer and supervisor as separate processes in
+real time (no recorder) for ``--duration`` seconds of plant time from
+alpha = 10 deg, and prints the plant's figures: state-to-command latency
+(wall time from publishing a state to the arrival of the next command:
+median, p99, max) and the share of plant steps that had no fresh command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from sip_control.commands import launch
+
+HELP = "measure the real-time loop: state-to-command latency and steps without a fresh command"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", type=float, default=60.0, help="plant time per run (s, default 60)")
+    parser.add_argument("--rates", type=float, nargs="+", default=[500.0, 1000.0],
+                        help="plant rates to measure (Hz, default 500 1000)")
+    parser.add_argument("--params", help="ROS 2 params file (default: config/sip.yaml)")
+    parser.add_argument("--method", help="stabilizer method (default lqr)")
+    parser.add_argument("--log-dir", help="write each node's output to <dir>/<rate>/<node>.log")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``sip bench-loop``."""
+    from sip_plant.loopstats import format_summary
+
+    status = 0
+    for rate in args.rates:
+        o = launch.GraphOptions(
+            params=args.params, clock="realtime", rate=rate, duration=args.duration,
+            initial_state=[0.0, math.radians(10.0), 0.0, 0.0], record=False, method=args.method,
+            log_dir=f"{args.log_dir}/{rate:g}" if args.log_dir else None,
+        )
+        try:
+            st, _, stats = launch.run_graph(o, wall_limit=args.duration + 60.0)
+        except (ValueError, FileNotFoundError) as e:
+            print(f"sip bench-loop: {e}", file=sys.stderr)
+            return 2
+        if stats is None:
+            print(f"{rate:g} Hz: no figures (the plant did not report)")
+            status = 1
+            continue
+        print(format_summary(stats), flush=True)
+        status |= st
+    return status

@@ -1,0 +1,286 @@
+"""Start the node graph as separate processes: ``sip launch``.
+
+Runs ``plant_sim``, ``stabilizer`` and ``supervisor`` (and ``swingup`` and
+``recorder`` when they are installed) with one parameter file (default:
+``config/sip.yaml``), each as ``python -m <module> --ros-args ...`` in its
+own session. Ctrl-C (SIGINT) or SIGTERM to ``sip launch`` is forwarded: the
+plant, the controllers and the supervisor are stopped first, the recorder
+last so that the bag holds everything, each with SIGINT, then SIGTERM and
+SIGKILL if it does not exit. The graph also stops when the plant finishes
+its ``--duration`` or when any node exits.
+
+On a ROS 2 install ``launch/sip.launch.py`` starts the same graph.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+HELP = "run plant, stabilizer, supervisor (and recorder, swing-up) as separate ROS 2 processes"
+
+#: node name -> module with a main(); optional nodes are started when importable.
+NODES = {
+    "plant_sim": "sip_plant.nodes.plant_sim",
+    "stabilizer": "sip_control.nodes.stabilizer",
+    "swingup": "sip_control.nodes.swingup",
+    "supervisor": "sip_control.nodes.supervisor",
+    "recorder": "sip_control.nodes.recorder",
+}
+OPTIONAL = ("swingup", "recorder")
+
+
+@dataclass
+class GraphOptions:
+    """What ``sip launch`` starts; see :func:`add_arguments` for the meaning."""
+
+    params: str | None = None
+    clock: str = "realtime"
+    rate: float = 500.0
+    duration: float = 0.0
+    initial_state: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    record: bool | None = None
+    bag: str | None = None
+    storage: str = "mcap"
+    method: str | None = None
+    autostart: bool = True
+    stats_file: str | None = None
+    log_dir: str | None = None
+    extra: dict[str, list[str]] = field(default_factory=dict)
+
+
+def available(name: str) -> bool:
+    """Whether the node's module can be imported here."""
+    try:
+        return importlib.util.find_spec(NODES[name]) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+def _p(name: str, value: object) -> list[str]:
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, (list, tuple)):
+        text = "[" + ",".join(repr(float(v)) for v in value) + "]"
+    else:
+        text = str(value)
+    return ["-p", f"{name}:={text}"]
+
+
+def commands(o: GraphOptions) -> dict[str, list[str]]:
+    """The command line of every node to start, in start order.
+
+    Parameters
+    ----------
+    o : GraphOptions
+
+    Returns
+    -------
+    dict
+        ``{node: argv}``.
+    """
+    from sip_plant.params import config_path
+
+    params = str(Path(o.params) if o.params else config_path())
+    nodes = [n for n in NODES if n not in OPTIONAL or available(n)]
+    record = available("recorder") if o.record is None else o.record
+    if record and not available("recorder"):
+        raise ValueError("--record: the recorder node is not installed")
+    if not record and "recorder" in nodes:
+        nodes.remove("recorder")
+    lockstep = o.clock == "lockstep"
+    listeners = sum(1 for n in nodes if n in ("stabilizer", "swingup", "supervisor", "recorder"))
+    out = {}
+    for n in nodes:
+        argv = [sys.executable, "-m", NODES[n], "--ros-args", "--params-file", params]
+        if n == "plant_sim":
+            argv += _p("clock", o.clock) + _p("rate", float(o.rate)) + _p("duration", float(o.duration))
+            argv += _p("initial_state", o.initial_state) + _p("start_subscribers", listeners)
+            argv += _p("start_settle", 1.0 if lockstep else 0.5)
+            if o.stats_file:
+                argv += _p("stats_file", o.stats_file)
+        else:
+            argv += _p("use_sim_time", lockstep)
+        if n == "stabilizer" and o.method:
+            argv += _p("method", o.method)
+        if n == "supervisor":
+            argv += _p("autostart", o.autostart) + _p("swing_up", "swingup" in nodes)
+            argv += _p("controller_timeout", 2.0 if lockstep else 0.5)
+        if n == "recorder":
+            argv += _p("storage", o.storage)
+            if o.bag:
+                argv += _p("output", o.bag)
+        argv += o.extra.get(n, [])
+        out[n] = argv
+    return out
+
+
+class Graph:
+    """The running processes of one launch."""
+
+    def __init__(self, argvs: dict[str, list[str]], log_dir: str | None = None) -> None:
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs = []
+        for name, argv in argvs.items():
+            out = None
+            if log_dir:
+                Path(log_dir).mkdir(parents=True, exist_ok=True)
+                out = open(Path(log_dir) / f"{name}.log", "w")
+                self._logs.append(out)
+            self.procs[name] = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT if out else None,
+                                                start_new_session=True)
+
+    def exited(self) -> dict[str, int]:
+        """The nodes that have exited, with their status."""
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def stop(self, timeout: float = 5.0) -> dict[str, int]:
+        """Stop every node (recorder last): SIGINT, then SIGTERM, then SIGKILL.
+
+        Returns
+        -------
+        dict
+            Exit status of every node.
+        """
+        order = [n for n in self.procs if n != "recorder"] + [n for n in self.procs if n == "recorder"]
+        groups = [order[:-1], order[-1:]] if order and order[-1] == "recorder" else [order]
+        for group in groups:
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+                alive = [n for n in group if self.procs[n].poll() is None]
+                if not alive:
+                    break
+                for n in alive:
+                    try:
+                        self.procs[n].send_signal(sig)
+                    except ProcessLookupError:
+                        pass
+                deadline = time.monotonic() + timeout
+                while time.monotonic() < deadline and any(self.procs[n].poll() is None for n in alive):
+                    time.sleep(0.05)
+        for fh in self._logs:
+            fh.close()
+        return {n: p.wait() for n, p in self.procs.items()}
+
+
+def run_graph(o: GraphOptions, wall_limit: float | None = None) -> tuple[int, dict[str, int], dict | None]:
+    """Start the graph, wait for its end, stop it cleanly.
+
+    The run ends when the plant exits (its ``duration`` is over), any other
+    node exits, ``wall_limit`` seconds have passed, or SIGINT/SIGTERM arrives.
+
+    Returns
+    -------
+    status : int
+        0 if the plant finished (or the run was interrupted) and every node
+        exited cleanly, 1 otherwise.
+    exits : dict
+        Exit status per node.
+    stats : dict or None
+        The plant's loop figures (see :mod:`sip_plant.loopstats`).
+    """
+    tmp = None
+    if not o.stats_file:
+        fd, tmp = tempfile.mkstemp(prefix="sip_stats_", suffix=".json")
+        os.close(fd)
+        o.stats_file = tmp
+    argvs = commands(o)
+    stop = {"sig": None}
+
+    def handler(signum, _frame):
+        stop["sig"] = signum
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    graph = Graph(argvs, o.log_dir)
+    print(f"sip launch: started {', '.join(f'{n} (pid {p.pid})' for n, p in graph.procs.items())}",
+          file=sys.stderr)
+    t0 = time.monotonic()
+    early = None
+    try:
+        while stop["sig"] is None:
+            ex = graph.exited()
+            if ex:
+                early = {n: s for n, s in ex.items() if n != "plant_sim" or s != 0}
+                break
+            if wall_limit is not None and time.monotonic() - t0 > wall_limit:
+                print(f"sip launch: wall-clock limit of {wall_limit:.0f} s reached", file=sys.stderr)
+                early = {"wall_limit": 1}
+                break
+            time.sleep(0.05)
+        exits = graph.stop()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    stats = None
+    try:
+        text = Path(o.stats_file).read_text()
+        stats = json.loads(text) if text.strip() else None
+    except (OSError, ValueError):
+        stats = None
+    if tmp:
+        os.unlink(tmp)
+        o.stats_file = None
+    bad = {n: s for n, s in exits.items() if s not in (0, -signal.SIGINT, 130)}
+    status = 1 if (early or bad) else 0
+    if early:
+        print(f"sip launch: stopped early: {early}", file=sys.stderr)
+    if bad:
+        print(f"sip launch: nodes with a failing exit status: {bad}", file=sys.stderr)
+    return status, exits, stats
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``sip launch`` (also used by ``sip demo``)."""
+    parser.add_argument("--params", help="ROS 2 params file (default: config/sip.yaml)")
+    parser.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
+                        help="plant clock: wall-clock timer or lockstep with /clock (default realtime)")
+    parser.add_argument("--rate", type=float, default=500.0, help="plant sample rate (Hz, default 500)")
+    parser.add_argument("--duration", type=float, default=0.0,
+                        help="plant time to run (s); 0 = until Ctrl-C (default)")
+    parser.add_argument("--initial-state", type=float, nargs=4, metavar=("X", "ALPHA", "XDOT", "ALPHADOT"),
+                        default=[0.0, math.radians(10.0), 0.0, 0.0],
+                        help="initial state (m, rad, m/s, rad/s); default alpha = 10 deg")
+    rec = parser.add_mutually_exclusive_group()
+    rec.add_argument("--record", dest="record", action="store_true", default=None,
+                     help="record a bag (default when the recorder is installed)")
+    rec.add_argument("--no-record", dest="record", action="store_false")
+    parser.add_argument("--bag", help="bag directory to write (must not exist)")
+    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    parser.add_argument("--method", help="stabilizer method (default from the params file: lqr)")
+    parser.add_argument("--no-autostart", dest="autostart", action="store_false",
+                        help="leave the supervisor idle until /sip/supervisor/start is called")
+    parser.add_argument("--stats", dest="stats_file", help="write the plant's loop figures (JSON) here")
+    parser.add_argument("--log-dir", help="write each node's output to <dir>/<node>.log")
+
+
+def options_from_args(args: argparse.Namespace) -> GraphOptions:
+    """GraphOptions from the parsed options of :func:`add_arguments`."""
+    return GraphOptions(
+        params=args.params, clock=args.clock, rate=args.rate, duration=args.duration,
+        initial_state=list(args.initial_state), record=args.record, bag=args.bag, storage=args.storage,
+        method=args.method, autostart=args.autostart, stats_file=args.stats_file, log_dir=args.log_dir,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """``sip launch``."""
+    from sip_plant.loopstats import format_summary
+
+    try:
+        o = options_from_args(args)
+        status, _, stats = run_graph(o)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"sip launch: {e}", file=sys.stderr)
+        return 2
+    if stats:
+        print(format_summary(stats))
+    return status
