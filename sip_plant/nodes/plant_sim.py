@@ -19,8 +19,15 @@ Parameters
 ``clock`` (``realtime`` | ``lockstep``), ``initial_state`` ([x, alpha, xdot,
 alphadot]), ``duration`` (s of plant time, 0 = unbounded; the node exits at
 the end), ``end_stops`` (bool), ``disturbance_kind`` (``angle`` | ``rate``),
-``lockstep_subscribers``, ``lockstep_settle``, ``lockstep_timeout``,
+``start_subscribers`` and ``start_settle`` (see Start), ``lockstep_timeout``,
 ``stats_file`` (JSON of the loop figures, written at exit; empty = none).
+
+Start
+-----
+In both clocks the first state is published only once ``start_subscribers``
+subscribers of ``/sip/joint_states`` and a publisher of ``/sip/voltage``
+are matched, plus ``start_settle`` seconds (wall) for the rest of the graph
+to connect (0 subscribers: start at once, as hardware does).
 
 Clocks
 ------
@@ -36,10 +43,7 @@ supervisor answers every state exactly once, in order, so the n-th message
 on ``/sip/voltage`` answers the n-th state published (reliable, keep-last
 QoS: none is lost). Only then does the plant integrate one period with that
 command and publish state k+1, so the run is the same on a loaded machine as
-on an idle one, and equals :func:`sip_plant.integrate.simulate`. The first
-state is published only once ``lockstep_subscribers`` subscribers of
-``/sip/joint_states`` and a publisher of ``/sip/voltage`` are matched, plus
-``lockstep_settle`` seconds (wall) for the rest of the graph to connect. If
+on an idle one, and equals :func:`sip_plant.integrate.simulate`. If
 no answer comes within ``lockstep_timeout`` (wall) the step is taken with
 the held command and counted stale; the late answer, when it comes, is
 recognized by its count and discarded. With ``duration`` set, the plant
@@ -111,11 +115,11 @@ class PlantSimNode(Node):
         self.dist_kind = self.declare_parameter("disturbance_kind", "angle", d(
             description="/sip/disturbance adds to alpha (rad) or to alphadot (rad/s)",
             additional_constraints="angle | rate")).value
-        self.lock_subs = self.declare_parameter("lockstep_subscribers", 2, d(
-            description="lockstep: subscribers of /sip/joint_states to wait for",
+        self.start_subs = self.declare_parameter("start_subscribers", 2, d(
+            description="subscribers of /sip/joint_states to wait for before the first state",
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)], read_only=True)).value
-        self.lock_settle = self.declare_parameter("lockstep_settle", 0.5, d(
-            description="lockstep: wall seconds to wait after discovery", read_only=True)).value
+        self.start_settle = self.declare_parameter("start_settle", 0.5, d(
+            description="wall seconds to wait after they are matched", read_only=True)).value
         self.lock_timeout = self.declare_parameter("lockstep_timeout", 5.0, d(
             description="lockstep: wall seconds to wait for an answer", read_only=True)).value
         self.stats_file = self.declare_parameter("stats_file", "", d(
@@ -164,10 +168,7 @@ class PlantSimNode(Node):
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
         if self.mode == "lockstep":
             self.pub_clock = self.create_publisher(ClockMsg, "/clock", CONTROL_QOS)
-            self.create_timer(0.02, self.lockstep_watch, clock=steady)
-        else:
-            self.publish_state()
-            self.create_timer(self.period, self.realtime_tick)
+        self.create_timer(0.02, self.watch, clock=steady)
         self.get_logger().info(
             f"plant_sim: {self.mode}, {rate:g} Hz, {self.n_steps} RK4 step(s) of {dt:g} s, X0 = {list(X0)}")
 
@@ -251,25 +252,29 @@ class PlantSimNode(Node):
         self.step()
 
     # -- lockstep ---------------------------------------------------------------
-    def lockstep_watch(self) -> None:
+    def watch(self) -> None:
+        """Start once the graph is connected; in lockstep, the answer timeout."""
         now = time.monotonic()
         if self.done:
             return
         if not self.started:
-            ready = (self.count_subscribers("/sip/joint_states") >= self.lock_subs
-                     and self.count_publishers("/sip/voltage") >= 1)
+            ready = self.start_subs == 0 or (
+                self.count_subscribers("/sip/joint_states") >= self.start_subs
+                and self.count_publishers("/sip/voltage") >= 1)
             if not ready:
                 self._settle_since = None
                 return
             if self._settle_since is None:
                 self._settle_since = now
-            if now - self._settle_since >= self.lock_settle:
+            if self.start_subs == 0 or now - self._settle_since >= self.start_settle:
                 self.started = True
                 self._wait_since = now
                 self.publish_state()
-                self.get_logger().info("lockstep: graph connected, first state published")
+                if self.mode == "realtime":
+                    self.create_timer(self.period, self.realtime_tick)
+                self.get_logger().info("graph connected, first state published")
             return
-        if now - self._wait_since > self.lock_timeout:
+        if self.mode == "lockstep" and now - self._wait_since > self.lock_timeout:
             self.stale += 1
             self.fresh_log.append(False)
             self.get_logger().warning(
