@@ -31,13 +31,10 @@ import numpy as np
 
 from . import protocol as pr
 from .integrate import Plant
+from .link import CART_RESOLUTION, PENDULUM_RESOLUTION
 from .params import Limits, PlantParams
 
 __all__ = ["Faults", "Device", "Emulator", "CART_RESOLUTION", "PENDULUM_RESOLUTION"]
-
-#: Quanser IP02 encoder resolutions (MODEL.md): m/count and rad/count.
-CART_RESOLUTION = 2.275e-5
-PENDULUM_RESOLUTION = 2 * math.pi / 4096
 
 DEFAULT_WATCHDOG_MS = 100
 DEFAULT_PERIOD_US = 2000
@@ -342,7 +339,7 @@ class Device:
             self._tx.seq = (self._tx.seq + 1) & 0xFFFF  # the frame is lost on the line
             return []
         c, q = self.counts()
-        t_us = int(round((now - self._t0) * 1e6)) & 0xFFFFFFFF
+        t_us = int(round((self._t_plant - self._t0) * 1e6)) & 0xFFFFFFFF  # the sample's instant
         self.stats.states += 1
         self.last_state = pr.State(t_us, c, q, self._ack_seq, self.status, self.voltage)
         return [self._send(self.last_state)]

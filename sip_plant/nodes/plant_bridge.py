@@ -1,0 +1,240 @@
+"""The ``plant_bridge`` node: the real cart, through its board on a serial port.
+
+The same topics as ``plant_sim``, so that the controllers cannot tell which
+plant runs: publishes ``/sip/joint_states`` (one per STATE frame from the
+device, stamped with the node's clock at reception; effort ``[Fc, 0]`` with
+``Fc`` of (2.32) at the applied voltage), ``/sip/applied_voltage`` (the
+voltage the device reports applied, one per state) and ``/diagnostics``
+(``sip/plant_bridge``, 1 Hz: link quality and device status); subscribes
+``/sip/voltage`` (each message is sent as one COMMAND; nothing is sent on
+its own, so the device watchdog stops the motor when the controller stops)
+and ``/sip/disturbance`` (counted and ignored: hardware is disturbed by
+hand).
+
+The protocol and the conversions are those of ``docs/protocol.md``,
+implemented by :class:`sip_plant.link.HostLink`; this node only moves bytes
+between it and the port (a reader thread, so that a state is published as
+soon as its frame arrives) and between it and the topics.
+
+Parameters
+----------
+``port`` (path of the serial device), ``baudrate`` (921600; ignored by USB
+CDC and pseudo-terminals), ``rate`` (Hz, 500: the state rate requested),
+``watchdog_ms`` (100: the device watchdog requested), ``cart_resolution``
+(m/count, 2.275e-5), ``pendulum_resolution`` (rad/count, 2 pi/4096),
+``velocity_cutoff`` (Hz, 30: cut-off of the filtered differentiation),
+``state_timeout`` (s, 0.1: host watchdog), ``reconnect_period`` (s, 1.0).
+Plus the shared ``model.*`` and ``limits.*``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+
+import serial
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from msg_adapters.diagnostics import ERROR, OK, WARN, diagnostic_array
+from msg_adapters.joint_state import stamp_to_sec, state_to_msg
+from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
+from msg_adapters.scalar import float_to_msg, try_msg_to_float
+from sip_plant.link import CART_RESOLUTION, PENDULUM_RESOLUTION, HostLink, Sample
+from sip_plant.model import motor_force
+from sip_plant.nodes.ros_params import declare_model
+from sip_plant.nodes.spin import spin_node
+
+__all__ = ["PlantBridgeNode", "main"]
+
+LEVELS = {"ok": OK, "warn": WARN, "error": ERROR}
+
+
+class PlantBridgeNode(Node):
+    """The hardware plant; see the module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__("plant_bridge")
+        self.p, self.limits = declare_model(self)
+        d = ParameterDescriptor
+
+        def param(name: str, default: object, text: str) -> object:
+            return self.declare_parameter(name, default, d(description=text, read_only=True)).value
+
+        self.port_path = param("port", "", "serial device of the cart's board")
+        self.baudrate = param("baudrate", 921600, "UART baud rate (ignored by USB CDC and ptys)")
+        rate = param("rate", 500.0, "state rate requested from the device (Hz)")
+        watchdog_ms = param("watchdog_ms", 100, "device watchdog requested (ms)")
+        self.link = HostLink(
+            cart_resolution=param("cart_resolution", CART_RESOLUTION, "cart encoder (m/count)"),
+            pendulum_resolution=param("pendulum_resolution", PENDULUM_RESOLUTION,
+                                      "pendulum encoder (rad/count), 0 hanging down"),
+            cutoff=param("velocity_cutoff", 30.0, "cut-off of the filtered differentiation (Hz)"),
+            watchdog_ms=watchdog_ms,
+            state_period_us=int(round(1e6 / rate)) if math.isfinite(rate) and rate >= 16 else -1,
+            state_timeout=param("state_timeout", 0.1, "host watchdog: no state for this long (s)"),
+        )
+        self.reconnect_period = param("reconnect_period", 1.0, "seconds between attempts to open the port")
+        if not self.port_path:
+            raise ValueError("parameter 'port' (the serial device) is required")
+        self.lock = threading.Lock()
+        self.serial: serial.Serial | None = None
+        self.port_error = "not opened yet"
+        self.port_failures = 0
+        self.write_failures = 0
+        self.bad_commands = 0
+        self.disturbances = 0
+        self.published = 0
+        self._last_open = -math.inf
+        self._running = True
+
+        self.pub_state = self.create_publisher(JointState, "/sip/joint_states", CONTROL_QOS)
+        self.pub_applied = self.create_publisher(Float64, "/sip/applied_voltage", CONTROL_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.create_subscription(Float64, "/sip/voltage", self.on_voltage, CONTROL_QOS)
+        self.create_subscription(Float64, "/sip/disturbance", self.on_disturbance, CONTROL_QOS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0, self.publish_diagnostics, clock=steady)
+        self.create_timer(0.02, self.housekeeping, clock=steady)
+        self.reader = threading.Thread(target=self.read_loop, name="plant_bridge-reader", daemon=True)
+        self.reader.start()
+        self.get_logger().info(f"plant_bridge: port {self.port_path}, {rate:g} Hz requested")
+
+    # -- port -------------------------------------------------------------------
+    def open_port(self) -> None:
+        self._last_open = time.monotonic()
+        try:
+            s = serial.Serial(self.port_path, self.baudrate, timeout=0.02, write_timeout=0.05)
+            s.reset_input_buffer()
+        except (serial.SerialException, OSError, ValueError) as e:
+            self.port_failures += 1
+            self.report_port(f"cannot open {self.port_path}: {e}")
+            return
+        with self.lock:
+            self.serial = s
+            hello = self.link.open(time.monotonic())
+        self.port_error = ""
+        self.get_logger().info(f"opened {self.port_path}; handshake")
+        self.write(hello)
+
+    def lost_port(self, error: Exception) -> None:
+        with self.lock:
+            s, self.serial = self.serial, None
+            self.link.close()
+        if s is not None:
+            try:
+                s.close()
+            except (serial.SerialException, OSError):
+                pass
+        self.port_failures += 1
+        self.report_port(f"lost {self.port_path}: {error}")
+
+    def report_port(self, text: str) -> None:
+        if text != self.port_error:
+            self.get_logger().error(f"{text}; retrying every {self.reconnect_period:g} s")
+        self.port_error = text
+
+    def write(self, data: bytes) -> None:
+        s = self.serial
+        if not data or s is None:
+            return
+        try:
+            s.write(data)
+        except serial.SerialTimeoutException:
+            self.write_failures += 1
+        except (serial.SerialException, OSError) as e:
+            self.lost_port(e)
+
+    # -- reader thread ----------------------------------------------------------
+    def read_loop(self) -> None:
+        while self._running:
+            s = self.serial
+            if s is None:
+                time.sleep(0.02)
+                continue
+            try:
+                data = s.read(s.in_waiting or 1)
+            except (serial.SerialException, OSError, TypeError) as e:
+                if self._running:
+                    self.lost_port(e)
+                continue
+            if not data:
+                continue
+            with self.lock:
+                samples = self.link.receive(data, time.monotonic())
+            for sample in samples:
+                self.publish_sample(sample)
+
+    def publish_sample(self, sample: Sample) -> None:
+        t = stamp_to_sec(self.get_clock().now().to_msg())
+        Fc = float(motor_force(sample.X[2], sample.voltage, self.p))
+        self.pub_state.publish(state_to_msg(sample.X, t, Fc))
+        self.pub_applied.publish(float_to_msg(sample.voltage))
+        self.published += 1
+
+    # -- callbacks ----------------------------------------------------------------
+    def on_voltage(self, msg: Float64) -> None:
+        u = try_msg_to_float(msg)
+        if u is None:
+            self.bad_commands += 1
+            return
+        with self.lock:
+            data = self.link.command(u, time.monotonic())
+        self.write(data)
+
+    def on_disturbance(self, msg: Float64) -> None:
+        self.disturbances += 1
+        if self.disturbances == 1:
+            self.get_logger().warning("/sip/disturbance is ignored: a real cart is disturbed by hand")
+
+    def housekeeping(self) -> None:
+        if self.serial is None:
+            if time.monotonic() - self._last_open >= self.reconnect_period:
+                self.open_port()
+            return
+        with self.lock:
+            was = self.link.phase
+            data = self.link.poll(time.monotonic())
+            now_phase = self.link.phase
+        if now_phase != was and now_phase == "stale":
+            self.get_logger().error("no state from the device: host watchdog tripped; new handshake")
+        self.write(data)
+
+    def publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        with self.lock:
+            level, text = self.link.health(now)
+            values = self.link.figures(now)
+        if self.serial is None and self.port_error:
+            level, text = "error", self.port_error
+        values.update(port=self.port_path, port_failures=self.port_failures, write_failures=self.write_failures,
+                      bad_commands=self.bad_commands, published=self.published, disturbances_ignored=self.disturbances)
+        hw = str(values.get("device_id", self.port_path))
+        t = stamp_to_sec(self.get_clock().now().to_msg())
+        self.pub_diag.publish(diagnostic_array(t, "sip/plant_bridge", LEVELS[level], text, values, hardware_id=hw))
+
+    def close(self) -> None:
+        """Stop the reader and close the port."""
+        self._running = False
+        self.reader.join(timeout=1.0)
+        s, self.serial = self.serial, None
+        if s is not None:
+            try:
+                s.close()
+            except (serial.SerialException, OSError):
+                pass
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the bridge until Ctrl-C or shutdown."""
+    sys.exit(spin_node(PlantBridgeNode, args))
+
+
+if __name__ == "__main__":
+    main()
