@@ -19,6 +19,7 @@ COMMANDS = {
     "region": "sip_control.commands.region",
     "calibrate": "sip_control.commands.calibrate",
     "emulate": "sip_control.commands.emulate",
+    "analyze": "sip_control.commands.analyze",
     "launch": "sip_control.commands.launch",
     "demo": "sip_control.commands.demo",
     "bench-loop": "sip_control.commands.bench_loop",
