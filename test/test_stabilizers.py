@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sip_control.stabilizers import METHODS, WeightError, make_stabilizer
+from sip_control.stabilizers import METHODS, SDRE, WeightError, make_stabilizer
 from sip_plant import model
 from sip_plant.integrate import simulate
 from sip_plant.params import Limits, load_params
@@ -29,15 +29,9 @@ def p():
     return load_params()
 
 
-def _cases():
-    for Q, R in TABLE_3_1:
-        for m in METHODS:
-            marks = [pytest.mark.slow] if m == "sdre" else []
-            yield pytest.param(m, Q, R, marks=marks, id=f"{m}-R{R}")
-
-
-@pytest.mark.parametrize("method,Q,R", list(_cases()))
-def test_stabilizes_10_degrees_within_10_s(p, method, Q, R):
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("Q,R", TABLE_3_1)
+def test_stabilizes_10_degrees_within_10_s(p, Q, R, method):
     stab = make_stabilizer(method, p, Q, R)
     traj = simulate(
         stab, [0.0, ALPHA0, 0.0, 0.0], 10.0, p, dt=DT, control_period=CONTROL_PERIOD, limits=Limits(10.0, 0.4)
@@ -177,19 +171,37 @@ def test_precomputed_laws_equal_their_matrix_forms(p, method, Q, R):
         assert stab(X) == pytest.approx(_matrix_forms(stab, X, p), rel=1e-10, abs=1e-10)
 
 
-def test_sdre_falls_back_to_lqr_and_counts(p, monkeypatch):
-    stab = make_stabilizer("sdre", p, (800, 150, 1, 1), 0.1)
+@pytest.mark.parametrize("solver", SDRE.SOLVERS)
+def test_sdre_falls_back_to_lqr_and_counts(p, solver):
+    """At alpha = 90 deg the pendulum's rows of B(X) and A(X) lose the coupling
+    to the input: the frozen pair has no stabilizing Riccati solution."""
+    stab = SDRE(p, (800, 150, 1, 1), 0.1, solver=solver)
     X = np.array([0.01, 0.05, 0.0, 0.0])
     normal = stab(X)
     assert stab.fallbacks == 0
-
-    def broken(*args, **kwargs):
-        raise np.linalg.LinAlgError("simulated failure")
-
-    monkeypatch.setattr("sip_control.stabilizers.scipy.linalg.solve_continuous_are", broken)
-    assert stab(X) == pytest.approx(-stab.K @ X)
-    assert stab.fallbacks == 1
     assert normal != pytest.approx(-stab.K @ X, rel=1e-9)  # the SDRE gain differs from K away from 0
+    Xbad = np.array([0.0, math.pi / 2, 0.0, 0.0])
+    assert stab.riccati(Xbad) is None
+    assert stab(Xbad) == pytest.approx(-stab.K @ Xbad)
+    assert stab.fallbacks == 1
+    stab(np.array([Xbad, X, Xbad]))
+    assert stab.fallbacks == 3
+
+
+def test_sdre_solvers_agree_and_solve_the_state_dependent_riccati_equation(p):
+    fast = SDRE(p, (800, 150, 1, 1), 0.1)
+    ref = SDRE(p, (800, 150, 1, 1), 0.1, solver="scipy")
+    rng = np.random.default_rng(11)
+    X = rng.normal(size=(20, 4)) * np.array([0.1, 0.5, 0.3, 1.0])
+    np.testing.assert_allclose(fast(X), ref(X), rtol=1e-8, atol=1e-10)
+    s = series(p)
+    for Xi in X[:5]:
+        A, Bx, P = s.sdc(Xi), model.B(Xi, p), fast.riccati(Xi)
+        residual = P @ A + A.T @ P - np.outer(P @ Bx, Bx @ P) / fast.R + fast.Q
+        assert np.max(np.abs(residual)) < 1e-8 * np.max(np.abs(P))
+        assert np.all(np.linalg.eigvals(A - np.outer(Bx, Bx @ P) / fast.R).real < 0)
+    # at the origin the SDRE is the LQR
+    assert fast(1e-9 * X[0]) == pytest.approx(-fast.K @ (1e-9 * X[0]), rel=1e-6)
 
 
 BAD_WEIGHTS = [
