@@ -197,7 +197,7 @@ class HostLink:
         self.decoder.reset()
 
     def _hello(self, now: float) -> bytes:
-        if self.phase != "version_mismatch":
+        if self.phase not in ("version_mismatch", "stale"):
             self.phase = "handshake"
         self._last_hello = now
         _, data = self.tx.encode(pr.Hello(pr.PROTOCOL_VERSION, self.watchdog_ms, self.state_period_us))
@@ -332,7 +332,8 @@ class HostLink:
         if self.phase == "handshake":
             return "error", "no answer to HELLO from the device"
         if self.phase == "stale":
-            return "error", f"no state from the device for more than {self.state_timeout * 1e3:g} ms"
+            return "error", (f"no state from the device for more than {self.state_timeout * 1e3:g} ms; "
+                             "new handshake")
         st = self.last_status
         if st & S.AMP_FAULT:
             return "error", "amplifier fault"
