@@ -1,0 +1,89 @@
+"""Arguments shared by the commands that build a stabilizer (linearize, simulate, bench).
+
+Parsing only: the heavy imports (numpy, scipy, the model) happen inside the
+functions, which the commands call from ``run``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+METHOD_NAMES = ("lqr", "power_series", "power_series_state_q", "power_series_state_b", "sdre")
+Q_DEFAULT = (800.0, 150.0, 1.0, 1.0)  # Table 3.1, third pair, and the seed's Q0 of (3.39)
+R_DEFAULT = 0.1
+
+
+class CommandError(Exception):
+    """A user error: reported on one line, exit status 2."""
+
+
+def add_weight_arguments(p: argparse.ArgumentParser, method_default: str | None = "lqr") -> None:
+    """``--method``/``--controller``, ``--Q``, ``--R``, ``--Q2``, ``--config``."""
+    if method_default is not None:
+        p.add_argument(
+            "--method",
+            "--controller",
+            dest="method",
+            default=method_default,
+            choices=METHOD_NAMES,
+            help=f"stabilizing law (default {method_default})",
+        )
+    p.add_argument(
+        "--Q",
+        type=float,
+        nargs="+",
+        default=list(Q_DEFAULT),
+        metavar="q",
+        help="state weight of (3.4): its diagonal (4 values) or the full matrix row by row (16) "
+        "(default 800 150 1 1)",
+    )
+    p.add_argument("--R", type=float, default=R_DEFAULT, help="input weight of (3.4), 1/V^2 (default 0.1)")
+    p.add_argument(
+        "--Q2",
+        type=float,
+        nargs=4,
+        default=None,
+        metavar=("q1", "q2", "q3", "q4"),
+        help="coefficients of Q2(X) = diag(q1 x^2, q2 alpha^2, q3 xdot^2, q4 alphadot^2) for "
+        "power_series_state_q (default 5 2 1 1)",
+    )
+    p.add_argument("--config", default=None, metavar="FILE", help="parameter file (default config/sip.yaml)")
+
+
+def q_matrix(values: list[float]) -> Any:
+    """``--Q`` values as a diagonal (4) or a 4x4 matrix (16)."""
+    import numpy as np
+
+    if len(values) == 4:
+        return np.array(values, dtype=float)
+    if len(values) == 16:
+        return np.array(values, dtype=float).reshape(4, 4)
+    raise CommandError(f"--Q takes 4 values (the diagonal) or 16 (the matrix row by row), got {len(values)}")
+
+
+def load_plant(config: str | None) -> tuple[Any, Any]:
+    """``(PlantParams, Limits)`` from the config file, errors as :class:`CommandError`."""
+    from sip_plant.params import ParameterError, load_limits, load_params
+
+    try:
+        return load_params(config), load_limits(config)
+    except (ParameterError, OSError) as e:
+        raise CommandError(f"config: {e}") from None
+
+
+def build_stabilizer(args: argparse.Namespace, p: Any, method: str | None = None) -> Any:
+    """The stabilizer the arguments describe; bad weights as :class:`CommandError`."""
+    from sip_control.stabilizers import WeightError, make_stabilizer
+
+    try:
+        return make_stabilizer(method or args.method, p, q_matrix(args.Q), args.R, args.Q2)
+    except WeightError as e:
+        raise CommandError(f"weights: {e}") from None
+
+
+def report(command: str, error: Exception) -> int:
+    """Print a user error on one line to stderr; return the exit status 2."""
+    print(f"sip {command}: error: {error}", file=sys.stderr)
+    return 2
