@@ -11,6 +11,8 @@ public functions their values are in the units of the seed's figures
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -115,6 +117,26 @@ def classify(X: np.ndarray, left_track: np.ndarray, criterion: Criterion) -> np.
     return ok
 
 
+def _run_chunk(job: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Simulate one chunk of initial states; returns final states and track flags."""
+    controller, X0, p, limits, dt, n, K = job
+    plant = Plant(p, X0, dt, limits, end_stops=False)
+    # a diverging trajectory (high gain without saturation) may overflow to
+    # inf/nan; the criterion counts it as a failure
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(K):
+            plant.advance(controller(plant.X), n)
+    return plant.X, plant.left_track
+
+
+_FORKED_JOBS: list = []
+
+
+def _run_forked(i: int) -> tuple[int, np.ndarray, np.ndarray]:
+    X, left = _run_chunk(_FORKED_JOBS[i])
+    return i, X, left
+
+
 def simulate_region(
     controller: Callable[[np.ndarray], np.ndarray],
     X0: np.ndarray,
@@ -124,12 +146,15 @@ def simulate_region(
     dt: float = 1e-3,
     control_period: float = 1e-3,
     progress: Callable[[float], None] | None = None,
-    chunk: int = 20_000,
+    chunk: int = 2500,
+    workers: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Simulate every initial state and classify it.
 
     The cart runs free of end stops (its leaving the track is recorded and
     judged by the criterion); the voltage is saturated at ``limits.voltage``.
+    Chunks of states are integrated as batches, spread over worker processes
+    (forked, so any controller object works, picklable or not).
 
     Parameters
     ----------
@@ -146,7 +171,9 @@ def simulate_region(
     progress : callable, optional
         Called with the completed fraction, 0..1.
     chunk : int
-        States simulated together.
+        States integrated together in one batch.
+    workers : int, optional
+        Processes (default: the number of CPUs; 1 runs in this process).
 
     Returns
     -------
@@ -158,23 +185,35 @@ def simulate_region(
     K = int(round(criterion.horizon / control_period))
     X0 = np.atleast_2d(np.asarray(X0, float))
     N = len(X0)
+    starts = list(range(0, N, chunk))
+    jobs = [(controller, X0[s : s + chunk], p, limits, dt, n, K) for s in starts]
+    workers = min(workers or os.cpu_count() or 1, len(jobs))
     Xf = np.empty_like(X0)
     left = np.empty(N, dtype=bool)
     done = 0
-    for start in range(0, N, chunk):
-        plant = Plant(p, X0[start : start + chunk], dt, limits, end_stops=False)
-        # a diverging trajectory (high gain without saturation) may overflow
-        # to inf/nan; the criterion counts it as a failure
-        with np.errstate(over="ignore", invalid="ignore"):
-            for k in range(K):
-                plant.advance(controller(plant.X), n)
-                if progress and k % 100 == 0:
-                    progress((done + len(plant.X) * k / K) / N)
-        Xf[start : start + chunk] = plant.X
-        left[start : start + chunk] = plant.left_track
-        done += len(plant.X)
+
+    def store(i: int, X: np.ndarray, lt: np.ndarray) -> None:
+        nonlocal done
+        s = starts[i]
+        Xf[s : s + len(X)] = X
+        left[s : s + len(X)] = lt
+        done += len(X)
+        if progress:
+            progress(done / N)
+
     if progress:
-        progress(1.0)
+        progress(0.0)
+    if workers <= 1:
+        for i, job in enumerate(jobs):
+            store(i, *_run_chunk(job))
+    else:
+        _FORKED_JOBS[:] = jobs
+        try:
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                for i, X, lt in pool.imap_unordered(_run_forked, range(len(jobs))):
+                    store(i, X, lt)
+        finally:
+            _FORKED_JOBS.clear()
     return classify(Xf, left, criterion), Xf
 
 
