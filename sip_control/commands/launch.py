@@ -107,9 +107,10 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
             argv += _p("clock", o.clock) + _p("rate", float(o.rate)) + _p("duration", float(o.duration))
             argv += _p("initial_state", o.initial_state) + _p("start_subscribers", listeners)
             argv += _p("start_settle", 1.0 if lockstep else 0.5)
+            argv += ["-p", "start_topics:=[" + ",".join(f"'{t}={k}'" for t, k in _wait_for(nodes).items()) + "]"]
             if o.stats_file:
                 argv += _p("stats_file", o.stats_file)
-        else:
+        elif n != "recorder":  # the recorder stamps with receive times and polls on wall time
             argv += _p("use_sim_time", lockstep)
         if n == "stabilizer" and o.method:
             argv += _p("method", o.method)
@@ -122,6 +123,18 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
                 argv += _p("output", o.bag)
         argv += o.extra.get(n, [])
         out[n] = argv
+    return out
+
+
+def _wait_for(nodes: list[str]) -> dict[str, int]:
+    """Subscribers each topic must have before the plant starts (who listens to what)."""
+    rec = 1 if "recorder" in nodes else 0
+    out = {"/sip/voltage": 1 + rec, "/sip/stabilizer/voltage": 1 + rec}
+    if "swingup" in nodes:
+        out["/sip/swingup/voltage"] = 1 + rec
+    if rec:
+        out["/sip/applied_voltage"] = 1
+        out["/sip/mode"] = 1
     return out
 
 

@@ -26,8 +26,11 @@ Start
 -----
 In both clocks the first state is published only once ``start_subscribers``
 subscribers of ``/sip/joint_states`` and a publisher of ``/sip/voltage``
-are matched, plus ``start_settle`` seconds (wall) for the rest of the graph
-to connect (0 subscribers: start at once, as hardware does).
+are in the graph, and every ``"topic=N"`` of ``start_topics`` has N
+subscribers (so that, for instance, the recorder listens to every topic
+before the run begins), plus ``start_settle`` seconds (wall) for the
+connections to be made (0 subscribers and no topics: start at once, as
+hardware does).
 
 Clocks
 ------
@@ -118,6 +121,10 @@ class PlantSimNode(Node):
         self.start_subs = self.declare_parameter("start_subscribers", 2, d(
             description="subscribers of /sip/joint_states to wait for before the first state",
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)], read_only=True)).value
+        topics = self.declare_parameter("start_topics", [""], d(
+            description='"topic=N": wait for N subscribers of each topic before the first state',
+            read_only=True)).value
+        self.start_topics = _parse_topics(topics)
         self.start_settle = self.declare_parameter("start_settle", 0.5, d(
             description="wall seconds to wait after they are matched", read_only=True)).value
         self.lock_timeout = self.declare_parameter("lockstep_timeout", 5.0, d(
@@ -258,15 +265,16 @@ class PlantSimNode(Node):
         if self.done:
             return
         if not self.started:
-            ready = self.start_subs == 0 or (
+            ready = (self.start_subs == 0 or (
                 self.count_subscribers("/sip/joint_states") >= self.start_subs
-                and self.count_publishers("/sip/voltage") >= 1)
+                and self.count_publishers("/sip/voltage") >= 1)) and all(
+                self.count_subscribers(t) >= n for t, n in self.start_topics.items())
             if not ready:
                 self._settle_since = None
                 return
             if self._settle_since is None:
                 self._settle_since = now
-            if self.start_subs == 0 or now - self._settle_since >= self.start_settle:
+            if (self.start_subs == 0 and not self.start_topics) or now - self._settle_since >= self.start_settle:
                 self.started = True
                 self._wait_since = now
                 self.publish_state()
@@ -322,6 +330,19 @@ class PlantSimNode(Node):
         if self.stats_file:
             with open(self.stats_file, "w") as fh:
                 json.dump(s, fh, indent=1)
+
+
+def _parse_topics(items: list[str]) -> dict[str, int]:
+    """``["/a=2", ...]`` -> ``{"/a": 2}``; empty strings are skipped."""
+    out = {}
+    for item in items:
+        if not item:
+            continue
+        topic, sep, n = item.rpartition("=")
+        if not sep or not topic.startswith("/") or not n.isdigit():
+            raise ValueError(f'start_topics: expected "/topic=N", got {item!r}')
+        out[topic] = int(n)
+    return out
 
 
 def main(args: list[str] | None = None) -> None:
