@@ -1,0 +1,415 @@
+"""Energy-based swing-up of the pendulum on a finite track (Chapter 4).
+
+Three laws, rebuilt from what survives of the seed's Chapter 4 (its text
+stops after (4.2)); ``docs/swingup.md`` derives each with its Lyapunov
+argument. All three compute a voltage ``Vm`` from the state
+``X = [x, alpha, xdot, alphadot]`` through the model of
+:mod:`sip_plant.model`, with the DC motor, ``Beq`` and back-EMF:
+
+``"energy"`` (4.17)
+    Astrom-Furuta energy control with ``V = 1/2 Ep^2``: a cart acceleration
+    ``a = mu |Ep| sg(X)`` that makes ``dEp/dt`` push ``Ep`` to 0, where
+    ``sg(X)`` is the energy-pumping sign on the free part of the track and
+    points back to the centre near its ends (Fig. 4.1); the acceleration is
+    turned into a voltage by inverting the model (section 4.1.2).
+``"robust"`` (4.28)
+    A modified Lyapunov function ``V = 1/2 (kE Et^2 + kv xdot^2 + kx x^2)``
+    in the total mechanical energy ``Et`` (relative to upright at rest),
+    so that ``dV/dt = -kd xdot^2`` (when ``Bp = 0``): the energy reaches the
+    upright value while the cart is bounded by ``|x| <= sqrt(2 V(0) / kx)``
+    and returns to the centre.
+``"damped"`` (4.42)
+    The law of (4.17) with the pendulum's viscous damping ``Bp`` compensated
+    in ``dEp/dt`` and a proportional-derivative pull of the cart to the
+    centre.
+
+The gains are constructor parameters, validated; the seed's values are the
+defaults where they apply. Every law takes one state ``(4,)`` (returns a
+float) or a batch ``(N, 4)`` (returns an ``(N,)`` array).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, ClassVar
+
+import numpy as np
+
+from sip_plant.model import accelerations, mechanical_energy, motor_force, pendulum_energy
+from sip_control.supervisor import SupervisorConfig
+from sip_plant.params import PlantParams
+
+__all__ = [
+    "SWINGUP_LAWS",
+    "DEFAULT_GAINS",
+    "EnergySwingup",
+    "RobustSwingup",
+    "DampedSwingup",
+    "make_swingup",
+    "check_gains",
+    "sg",
+    "voltage_for_acceleration",
+]
+
+
+def _sign(v: np.ndarray) -> np.ndarray:
+    """Sign with ``sign(0) = +1``, so that a pendulum at rest gets a first push."""
+    return np.where(v >= 0.0, 1.0, -1.0)
+
+
+def _result(v: np.ndarray) -> np.ndarray | float:
+    return float(v) if np.ndim(v) == 0 else v
+
+
+def voltage_for_acceleration(X: np.ndarray, a: np.ndarray | float, p: PlantParams) -> np.ndarray:
+    """The voltage that gives the cart the acceleration ``a`` (section 4.1.2).
+
+    The cart's acceleration of (2.33) is affine in ``Vm``,
+    ``xddot = a0(X) + b(alpha) Vm``, with ``a0`` holding the back-EMF and
+    ``Beq`` damping, the pendulum's reaction and ``Bp``; so
+    ``Vm = (a - a0(X)) / b(alpha)``. ``b > 0`` for every angle.
+
+    Parameters
+    ----------
+    X : ndarray, shape (..., 4)
+        State(s).
+    a : float or ndarray, shape (...)
+        Wanted cart acceleration (m/s^2).
+    p : PlantParams
+        The parameters the controller assumes.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        Motor voltage (V), not saturated.
+    """
+    al, xd, ad = X[..., 1], X[..., 2], X[..., 3]
+    a0, _ = accelerations(al, xd, ad, 0.0, p)
+    a1, _ = accelerations(al, xd, ad, 1.0, p)
+    return (a - a0) / (a1 - a0)
+
+
+def sg(X: np.ndarray, Ep: np.ndarray, track: float, eta: float, brake: np.ndarray | float) -> np.ndarray:
+    """The switching function ``sg(X)`` of (4.17), Fig. 4.1.
+
+    It depends on the direction of the cart's displacement and on where
+    the cart would stop. While the cart moves toward the centre, or would
+    stop short of ``eta * track`` when braked at ``brake``, it is the sign
+    that makes the energy grow toward 0, ``sign(-Ep cos(alpha) alphadot)``
+    (``sign(0) = +1``, which starts a pendulum at rest). When the cart moves
+    outward (``x xdot > 0``) and its stopping point
+    ``|x| + xdot^2 / (2 brake)`` reaches ``eta * track``, it is ``-sign(x)``:
+    the cart is braked whatever the pendulum does.
+
+    Parameters
+    ----------
+    X : ndarray, shape (..., 4)
+    Ep : ndarray, shape (...)
+        The pendulum's energy (4.1) (J).
+    track : float
+        Half length of the usable track (m).
+    eta : float
+        Fraction of it the cart may use, ``0 < eta < 1`` (-).
+    brake : float or ndarray, shape (...)
+        The deceleration the law applies when braking (m/s^2), > 0.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        +1 or -1.
+    """
+    x, al, xd, ad = X[..., 0], X[..., 1], X[..., 2], X[..., 3]
+    pump = _sign(-Ep * np.cos(al) * ad)
+    stop = np.abs(x) + xd**2 / (2.0 * np.maximum(brake, 1e-9))
+    outer = (x * xd > 0.0) & (stop >= eta * track)
+    return np.where(outer, -_sign(x), pump)
+
+
+# Validation -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Gain:
+    """What one gain may be: its default, bounds and unit (for messages and docs)."""
+
+    default: float
+    unit: str
+    meaning: str
+    low: float = 0.0
+    high: float = math.inf
+    low_open: bool = True   # gain > low (True) or gain >= low (False)
+    high_open: bool = True  # gain < high (True) or gain <= high (False)
+
+    def check(self, name: str, value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{name}: expected a number, got {value!r}")
+        v = float(value)
+        if not math.isfinite(v):
+            raise ValueError(f"{name}: must be finite, got {value!r}")
+        if v < self.low or (self.low_open and v == self.low):
+            raise ValueError(f"{name}: must be {'>' if self.low_open else '>='} {self.low:g}, got {v:g}")
+        if v > self.high or (self.high_open and v == self.high):
+            raise ValueError(f"{name}: must be {'<' if self.high_open else '<='} {self.high:g}, got {v:g}")
+        return v
+
+
+_TRACK = _Gain(SupervisorConfig().soft_limit, "m", "usable half length of the track (the supervisor's soft limit)")
+
+
+class _Law:
+    """Common part of the three laws: gains, validation, batching."""
+
+    name: ClassVar[str]
+    equation: ClassVar[str]
+    GAINS: ClassVar[dict[str, _Gain]]
+
+    def __init__(self, p: PlantParams, **gains: float) -> None:
+        self.p = p
+        values = self.check(gains)
+        for k, v in values.items():
+            setattr(self, k, v)
+        self.gains = values
+
+    @classmethod
+    def check(cls, gains: dict[str, Any]) -> dict[str, float]:
+        """Validate gains; return the full set with defaults filled in.
+
+        Raises
+        ------
+        ValueError
+            Naming the gain that is unknown, not a number or out of range.
+        """
+        allowed = dict(cls.GAINS, track=_TRACK)
+        unknown = sorted(set(gains) - set(allowed))
+        if unknown:
+            raise ValueError(
+                f"law {cls.name!r}: unknown gain(s) {', '.join(unknown)}; "
+                f"its gains are {', '.join(allowed)}"
+            )
+        out = {k: g.default for k, g in allowed.items()}
+        for k, v in gains.items():
+            out[k] = allowed[k].check(k, v)
+        return out
+
+    def voltage(self, X: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __call__(self, X: np.ndarray) -> np.ndarray | float:
+        """Motor voltage (V) for a state ``(4,)`` or a batch ``(N, 4)``; not saturated."""
+        X = np.asarray(X, dtype=float)
+        if X.shape[-1] != 4:
+            raise ValueError(f"state must have 4 components [x, alpha, xdot, alphadot], got shape {X.shape}")
+        return _result(self.voltage(X))
+
+    def __repr__(self) -> str:
+        g = ", ".join(f"{k}={v:g}" for k, v in self.gains.items())
+        return f"{type(self).__name__}({g})"
+
+
+class EnergySwingup(_Law):
+    """Astrom-Furuta energy control on a finite track, (4.17).
+
+    ``a = mu |Ep| sg(X)``, ``Vm = (a - a0(X)) / b(alpha)``.
+
+    Parameters
+    ----------
+    p : PlantParams
+        The parameters the controller assumes.
+    mu : float
+        Energy gain (m s^-2 J^-1), > 0.
+    eta : float
+        Free fraction of the track for ``sg`` (-), in (0, 1).
+    track : float
+        Half length of the track (m).
+    """
+
+    name = "energy"
+    equation = "(4.17)"
+    GAINS = {
+        "mu": _Gain(4.0, "-", "energy gain, per Mp lp"),
+        "eta": _Gain(0.9, "-", "fraction of the usable track in sg(X)", 0.0, 1.0),
+        "a_max": _Gain(3.0, "m/s^2", "largest cart acceleration asked for"),
+    }
+
+    def acceleration(self, X: np.ndarray) -> np.ndarray:
+        """The cart acceleration the law asks for (m/s^2)."""
+        Ep = pendulum_energy(X, self.p)
+        a = np.minimum(self.mu * np.abs(Ep) / (self.p.Mp * self.p.lp), self.a_max)
+        return a * sg(X, Ep, self.track, self.eta, a)
+
+    def voltage(self, X: np.ndarray) -> np.ndarray:
+        return voltage_for_acceleration(X, self.acceleration(X), self.p)
+
+
+class DampedSwingup(_Law):
+    """Energy control with the pendulum's damping ``Bp`` compensated, (4.42).
+
+    ``a = sg(X) (mu1 |Ep| + Bp |alphadot| / (Mp lp max(|cos alpha|, mu3 ... )))``
+    is replaced, for a bounded command, by
+
+    ``a = sg(X) (mu1 |Ep| + Bp |alphadot| / (Mp lp max(|cos alpha|, c_min)))
+    - mu2 xdot - mu3 x``,
+
+    the energy term of (4.17), the acceleration that cancels the loss
+    ``Bp alphadot^2`` in ``dEp/dt`` where ``|cos alpha| >= c_min``, and a
+    proportional-derivative pull of the cart to the centre.
+
+    Parameters
+    ----------
+    p : PlantParams
+    mu1 : float
+        Energy gain (m s^-2 J^-1), > 0.
+    mu2 : float
+        Cart velocity feedback (1/s), >= 0.
+    mu3 : float
+        Cart position feedback (1/s^2), >= 0.
+    eta : float
+        Free fraction of the track for ``sg`` (-), in (0, 1).
+    c_min : float
+        Floor of ``|cos alpha|`` in the damping compensation (-), in (0, 1].
+    track : float
+        Half length of the track (m).
+    """
+
+    name = "damped"
+    equation = "(4.42)"
+    GAINS = {
+        "mu1": _Gain(4.8, "-", "energy gain, per Mp lp"),
+        "mu2": _Gain(0.6, "1/s", "cart velocity feedback", 0.0, low_open=False),
+        "mu3": _Gain(0.0115, "1/s^2", "cart position feedback", 0.0, low_open=False),
+        "eta": _Gain(0.6, "-", "free fraction of the track in sg(X)", 0.0, 1.0),
+        "c_min": _Gain(0.2, "-", "floor of |cos alpha| in the Bp compensation", 0.0, 1.0, high_open=False),
+        "a_max": _Gain(3.0, "m/s^2", "largest energy-pumping acceleration asked for"),
+    }
+
+    def acceleration(self, X: np.ndarray) -> np.ndarray:
+        """The cart acceleration the law asks for (m/s^2)."""
+        p = self.p
+        Ep = pendulum_energy(X, p)
+        x, al, xd, ad = X[..., 0], X[..., 1], X[..., 2], X[..., 3]
+        loss = p.Bp * np.abs(ad) / (p.Mp * p.lp * np.maximum(np.abs(np.cos(al)), self.c_min))
+        a = np.minimum(self.mu1 * np.abs(Ep) / (p.Mp * p.lp), self.a_max) + loss
+        return sg(X, Ep, self.track, self.eta, a) * a - self.mu2 * xd - self.mu3 * x
+
+    def voltage(self, X: np.ndarray) -> np.ndarray:
+        return voltage_for_acceleration(X, self.acceleration(X), self.p)
+
+
+class RobustSwingup(_Law):
+    """Swing-up from a modified Lyapunov function, (4.28).
+
+    With ``e = Ep / (Mp lp)`` (m/s^2), the cart's stopping point under a
+    braking deceleration ``rho aE``, ``sigma = x + xdot |xdot| / (2 rho aE)``
+    (m), and its excess over the free track ``z = max(|sigma| - eta track, 0)``,
+    ``V = 1/2 e^2 + 1/2 kappa z^2``. For a cart acceleration ``a`` (aE
+    held), ``dV/dt = a w + kappa z sign(sigma) xdot`` with
+    ``w = e cos(alpha) alphadot + kappa z sign(sigma) |xdot| / (rho aE)``
+    (when ``Bp = 0``), and the law is ``a = -aE sign(w)``,
+    ``aE = min(mu |e|, a_max)``.
+
+    Parameters
+    ----------
+    p : PlantParams
+    mu : float
+        Energy gain (-), > 0.
+    eta : float
+        Free fraction of the usable track (-), in (0, 1).
+    kappa : float
+        Weight of the track penalty in ``V`` (1/s^4), > 0.
+    rho : float
+        Braking assumed for the stopping point, as a fraction of ``aE`` (-),
+        in (0, 1).
+    a_max : float
+        Largest cart acceleration asked for (m/s^2), > 0.
+    track : float
+        Usable half length of the track (m).
+    """
+
+    name = "robust"
+    equation = "(4.28)"
+    GAINS = {
+        "mu": _Gain(4.0, "-", "energy gain, per Mp lp"),
+        "eta": _Gain(0.9, "-", "free fraction of the usable track", 0.0, 1.0),
+        "kappa": _Gain(1000.0, "1/s^4", "weight of the track penalty in V"),
+        "rho": _Gain(0.8, "-", "braking assumed for the stopping point, fraction of aE", 0.0, 1.0),
+        "a_max": _Gain(3.0, "m/s^2", "largest cart acceleration asked for"),
+    }
+
+    def _terms(self, X: np.ndarray) -> tuple[np.ndarray, ...]:
+        e = pendulum_energy(X, self.p) / (self.p.Mp * self.p.lp)
+        aE = np.minimum(self.mu * np.abs(e), self.a_max)
+        x, al, xd, ad = X[..., 0], X[..., 1], X[..., 2], X[..., 3]
+        brake = np.maximum(self.rho * aE, 1e-9)
+        sigma = x + xd * np.abs(xd) / (2.0 * brake)
+        z = np.maximum(np.abs(sigma) - self.eta * self.track, 0.0)
+        return e, aE, z, sigma, brake
+
+    def lyapunov(self, X: np.ndarray) -> np.ndarray:
+        """``V`` of (4.28) (m^2/s^4)."""
+        e, _, z, _, _ = self._terms(X)
+        return 0.5 * (e**2 + self.kappa * z**2)
+
+    def acceleration(self, X: np.ndarray) -> np.ndarray:
+        """The cart acceleration the law asks for (m/s^2)."""
+        e, aE, z, sigma, brake = self._terms(X)
+        al, xd, ad = X[..., 1], X[..., 2], X[..., 3]
+        w = e * np.cos(al) * ad + self.kappa * z * _sign(sigma) * np.abs(xd) / brake
+        return -aE * _sign(w)
+
+    def voltage(self, X: np.ndarray) -> np.ndarray:
+        return voltage_for_acceleration(X, self.acceleration(X), self.p)
+
+
+_LAWS: dict[str, type[_Law]] = {c.name: c for c in (EnergySwingup, RobustSwingup, DampedSwingup)}
+SWINGUP_LAWS: tuple[str, ...] = tuple(_LAWS)
+DEFAULT_GAINS: dict[str, dict[str, float]] = {
+    n: {k: g.default for k, g in dict(c.GAINS, track=_TRACK).items()} for n, c in _LAWS.items()
+}
+
+
+def check_gains(law: str, gains: dict[str, Any]) -> dict[str, float]:
+    """Validate a law's name and gains without building it.
+
+    Returns
+    -------
+    dict
+        All the law's gains, defaults filled in.
+
+    Raises
+    ------
+    ValueError
+        With the reason.
+    """
+    if law not in _LAWS:
+        raise ValueError(f"unknown swing-up law {law!r}; choose one of {', '.join(SWINGUP_LAWS)}")
+    return _LAWS[law].check(gains)
+
+
+def make_swingup(law: str, p: PlantParams, **gains: float) -> Callable[[np.ndarray], np.ndarray | float]:
+    """Build a swing-up law.
+
+    Parameters
+    ----------
+    law : str
+        One of :data:`SWINGUP_LAWS`: ``"energy"`` (4.17), ``"robust"``
+        (4.28), ``"damped"`` (4.42).
+    p : PlantParams
+        The parameters the controller assumes.
+    **gains : float
+        The law's gains (see its class); missing ones take the defaults.
+
+    Returns
+    -------
+    callable
+        ``law(X) -> Vm`` (V), for ``X`` of shape ``(4,)`` (float) or
+        ``(N, 4)`` (array); not saturated.
+
+    Raises
+    ------
+    ValueError
+        For an unknown law or a bad gain, with the reason.
+    """
+    if law not in _LAWS:
+        raise ValueError(f"unknown swing-up law {law!r}; choose one of {', '.join(SWINGUP_LAWS)}")
+    return _LAWS[law](p, **gains)
