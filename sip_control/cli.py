@@ -23,6 +23,7 @@ COMMANDS = {
     "launch": "sip_control.commands.launch",
     "demo": "sip_control.commands.demo",
     "bench-loop": "sip_control.commands.bench_loop",
+    "bench-bridge": "sip_control.commands.bench_bridge",
 }
 
 

@@ -132,6 +132,10 @@ class Device:
     faults : Faults, optional
     seed : int
         Seed of the fault injection's random numbers.
+    test_pattern : bool
+        The cart encoder reads the sequence number of the STATE frame that
+        carries it (the pendulum reads 0): a host's state then names its
+        frame, for latency measurements.
 
     Attributes
     ----------
@@ -158,6 +162,7 @@ class Device:
         limit_switch: float | None = None,
         faults: Faults | None = None,
         seed: int = 0,
+        test_pattern: bool = False,
     ) -> None:
         X0 = np.array([0.0, math.pi, 0.0, 0.0] if X0 is None else X0, dtype=float)
         self.limits = limits
@@ -166,6 +171,7 @@ class Device:
         self.pendulum_resolution = pendulum_resolution
         self.limit_switch = limits.track - 0.005 if limit_switch is None else limit_switch
         self.faults = faults or Faults()
+        self.test_pattern = test_pattern
         self.stats = DeviceStats()
         self.decoder = pr.StreamDecoder(accept=(pr.Hello.TYPE, pr.Command.TYPE))
         self._rng = random.Random(seed)
@@ -188,6 +194,8 @@ class Device:
         self.voltage = 0.0
         self.status = 0
         self.last_command: pr.Command | None = None
+        # commands applied since the runner last looked (for its on_frame hook)
+        self.new_commands: collections.deque = collections.deque(maxlen=1000)
         self.last_state: pr.State | None = None
         self.history: collections.deque = collections.deque(maxlen=50_000)
 
@@ -272,6 +280,7 @@ class Device:
             return
         self.stats.commands += 1
         self.last_command = msg
+        self.new_commands.append(msg)
         self._last_cmd = now
         self._ack_seq = msg.seq
         self._cmd_seen = True
@@ -338,10 +347,10 @@ class Device:
             self.stats.dropped += 1
             self._tx.seq = (self._tx.seq + 1) & 0xFFFF  # the frame is lost on the line
             return []
-        c, q = self.counts()
+        c, q = (self._tx.seq, 0) if self.test_pattern else self.counts()
         t_us = int(round((self._t_plant - self._t0) * 1e6)) & 0xFFFFFFFF  # the sample's instant
         self.stats.states += 1
-        self.last_state = pr.State(t_us, c, q, self._ack_seq, self.status, self.voltage)
+        self.last_state = pr.State(t_us, c, q, self._ack_seq, self.status, self.voltage, seq=self._tx.seq)
         return [self._send(self.last_state)]
 
 
@@ -362,11 +371,10 @@ class Emulator:
     tx_overflow : int
         Frames dropped because nobody reads the port (its buffer is full).
     on_frame : callable, optional
-        ``on_frame(kind, message, t)`` is called on the thread for each
-        chunk of input that brought valid commands (``"rx"``, the last
-        :class:`~sip_plant.protocol.Command`) and for every STATE written
-        (``"tx"``), with the ``time.monotonic`` instant (for latency
-        measurements).
+        ``on_frame(kind, message, t)`` is called on the thread for every
+        valid :class:`~sip_plant.protocol.Command` applied (``"rx"``) and
+        every STATE written (``"tx"``), with the ``time.monotonic`` instant
+        after the read or just before the write (for latency measurements).
     """
 
     def __init__(self, device: Device, link: str | None = None) -> None:
@@ -448,19 +456,21 @@ class Emulator:
                 if data:
                     t = time.monotonic()
                     with self.lock:
-                        n_before = dev.stats.commands
                         replies = dev.receive(data, t)
-                        if self.on_frame and dev.stats.commands != n_before:
-                            self.on_frame("rx", dev.last_command, t)
+                        new = list(dev.new_commands)
+                        dev.new_commands.clear()
+                    if self.on_frame:
+                        for cmd in new:
+                            self.on_frame("rx", cmd, t)
                     if not dev.faults.silent:
                         self._emit(replies, t, 0.0)
             now = time.monotonic()
             if now >= next_tick:
                 with self.lock:
                     frames = dev.step(now)
-                self._emit(frames, now, dev.faults.delay)
                 if frames and self.on_frame and not dev.faults.delay:
-                    self.on_frame("tx", dev.last_state, time.monotonic())
+                    self.on_frame("tx", dev.last_state, time.monotonic())  # just before the write
+                self._emit(frames, now, dev.faults.delay)
             while self._delayed and self._delayed[0][0] <= time.monotonic():
                 self._write(self._delayed.popleft()[1])
 
