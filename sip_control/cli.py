@@ -24,6 +24,7 @@ COMMANDS = {
     "demo": "sip_control.commands.demo",
     "bench-loop": "sip_control.commands.bench_loop",
     "bench-bridge": "sip_control.commands.bench_bridge",
+    "swingup-robustness": "sip_control.commands.robustness",
 }
 
 
