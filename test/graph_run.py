@@ -1,0 +1,30 @@
+"""Starting ``sip launch`` from the graph tests."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def launch(env: dict, tmp: Path, *options: str) -> subprocess.Popen:
+    """``sip launch`` as a subprocess with node logs under ``tmp/logs``."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "sip_control.cli", "launch", "--log-dir", str(tmp / "logs"), *options],
+        cwd=REPO, env={**env, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def finish(proc: subprocess.Popen, tmp: Path, timeout: float) -> str:
+    """Wait for the launch to end; fail with the node logs if it does not end cleanly."""
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.terminate()
+        out, err = proc.communicate(timeout=30)
+    logs = "\n".join(f"== {p.name}\n{p.read_text()[-3000:]}" for p in sorted((tmp / "logs").glob("*.log")))
+    assert proc.returncode == 0, f"sip launch exit {proc.returncode}\n{out}\n{err}\n{logs}"
+    return out

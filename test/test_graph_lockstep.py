@@ -1,0 +1,56 @@
+"""Lockstep through the node graph equals the in-process simulation.
+
+plant_sim, stabilizer, supervisor and recorder run as separate processes
+(``sip launch --clock lockstep``); the bag they record must hold, at every
+sample, the trajectory and the commands of :func:`sip_plant.integrate.simulate`
+with the same configuration.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from graph_run import finish, launch
+
+from msg_adapters.bag import read_run, topic_counts
+from sip_control.stabilizers import make_stabilizer
+from sip_plant.integrate import simulate
+from sip_plant.params import load_limits, load_params
+
+pytestmark = pytest.mark.ros
+
+ALPHA0 = math.radians(10.0)
+DURATION = 10.0
+RATE = 500.0
+
+
+@pytest.mark.slow
+def test_lockstep_graph_equals_simulation(ros_env, tmp_path):
+    bag = tmp_path / "bag"
+    proc = launch(ros_env, tmp_path, "--clock", "lockstep", "--duration", str(DURATION), "--rate", str(RATE),
+                  "--initial-state", "0", repr(ALPHA0), "0", "0", "--record", "--bag", str(bag))
+    finish(proc, tmp_path, timeout=150)
+
+    p, limits = load_params(), load_limits()
+    ref = simulate(make_stabilizer("lqr", p, [800.0, 150.0, 1.0, 1.0], 0.1), [0.0, ALPHA0, 0.0, 0.0],
+                   DURATION, p, dt=1e-3, control_period=1.0 / RATE, limits=limits)
+    run = read_run(bag)
+    K = len(ref.t)
+    assert K == int(DURATION * RATE) + 1
+    counts = topic_counts(bag)
+    for topic in ("/sip/joint_states", "/sip/stabilizer/voltage", "/sip/voltage", "/sip/applied_voltage"):
+        assert counts[topic] == K, (topic, counts)
+    np.testing.assert_allclose(run.t, ref.t, rtol=0, atol=1e-9)
+    err = np.max(np.abs(run.X - ref.X), axis=0)
+    assert np.all(err < 1e-9), f"largest state error per component {err}"
+    # the command of every sample is the controller's answer to that sample's state
+    np.testing.assert_allclose(run.stabilizer.value, ref.u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.command.value, np.clip(ref.u, -limits.voltage, limits.voltage), rtol=0,
+                               atol=1e-9)
+    np.testing.assert_allclose(run.applied.value, ref.Vm, rtol=0, atol=1e-9)
+    assert [m for _, m in run.modes][-1] == "balance"
+    assert not run.faults
+    # it did stabilize: the trajectory is not trivially equal
+    assert abs(ref.X[-1, 1]) < math.radians(0.5) < ALPHA0
