@@ -19,7 +19,9 @@ Reading
     messages that cannot be decoded are counted, not fatal. A bag that was
     not closed (the recorder was killed, the file is truncated) is refused
     with a :class:`BagError` unless ``recover=True``, which reads every
-    complete record up to the damage.
+    complete record up to the damage. The storage files are read directly
+    (an MCAP record scan that needs no summary or index, sqlite3 queries), so
+    that what counts is what the files hold, whatever the metadata says.
 
 Times: the bag's timestamp of a message is its receive time (ns). The run's
 time axis ``t`` is the JointState header stamp (sim time in lockstep). A
@@ -431,13 +433,13 @@ def write_run_bag(
 
 @dataclass
 class _Source:
-    """What a bag holds: topics and a way to iterate its raw messages."""
+    """What a bag holds: its topics and its raw messages in storage order."""
 
     storage: str
     topics: dict[str, str]
-    qos: dict[str, list[Any]]
-    messages: Iterator[tuple[str, int, bytes]]
+    messages: list[tuple[str, int, bytes]]
     warnings: list[str] = field(default_factory=list)
+    complete: bool = True
 
 
 def _metadata(path: Path) -> dict[str, Any] | None:
@@ -456,41 +458,36 @@ def _metadata(path: Path) -> dict[str, Any] | None:
         raise BagError(f"{path}: metadata.yaml is not rosbag2 metadata") from None
 
 
-def _storage_files(path: Path) -> tuple[str, list[Path]]:
+def _storage_files(path: Path, meta: dict[str, Any] | None) -> tuple[str, list[Path]]:
+    """The storage plugin and its files: from the metadata, else by suffix."""
+    if meta is not None and meta.get("relative_file_paths"):
+        files = [path / str(f) for f in meta["relative_file_paths"]]
+        missing = [f.name for f in files if not f.is_file()]
+        if missing:
+            raise BagError(f"{path}: storage file(s) named in metadata.yaml are missing: {', '.join(missing)}")
+        storage = str(meta.get("storage_identifier") or "")
+        if storage not in STORAGES:
+            storage = "mcap" if files[0].name.split(".")[1:2] == ["mcap"] else "sqlite3"
+        return storage, files
     mcaps = sorted(path.glob("*.mcap"))
     dbs = sorted(path.glob("*.db3"))
-    if mcaps and not dbs:
-        return "mcap", mcaps
-    if dbs and not mcaps:
-        return "sqlite3", dbs
     if mcaps and dbs:
         raise BagError(f"{path}: holds both .mcap and .db3 files; which is the bag?")
+    if mcaps:
+        return "mcap", mcaps
+    if dbs:
+        return "sqlite3", dbs
     return "", []
 
 
-def _open_rosbags(path: Path) -> _Source:
-    """A closed, intact bag through rosbags' reader (split and compressed too)."""
-    from rosbags.rosbag2 import Reader
-
-    try:
-        reader = Reader(path)
-        reader.open()
-    except Exception as e:  # ReaderError, sqlite3 errors, yaml errors
-        raise BagError(f"{path}: cannot open the bag: {e}") from None
-    topics = {c.topic: c.msgtype for c in reader.connections}
-    qos = {c.topic: list(getattr(c.ext, "offered_qos_profiles", [])) for c in reader.connections}
-    storage = _storage_files(path)[0] or str(getattr(reader, "storage_identifier", "") or "mcap")
-
-    def gen() -> Iterator[tuple[str, int, bytes]]:
+def _file_bytes(f: Path) -> bytes:
+    data = f.read_bytes()
+    if f.suffix == ".zstd":  # compression_mode: file
         try:
-            for conn, ts, raw in reader.messages():
-                yield conn.topic, ts, raw
+            data = _decompress(data, "zstd", 0)
         except Exception as e:
-            raise BagError(f"{path}: the bag is damaged: {e}") from None
-        finally:
-            reader.close()
-
-    return _Source(storage, topics, qos, gen())
+            raise BagError(f"{f.name}: cannot decompress: {e}") from None
+    return data
 
 
 # MCAP record opcodes (mcap.dev/spec)
@@ -502,259 +499,207 @@ class _Truncated(Exception):
     pass
 
 
-def _u(fmt: str, buf: bytes, pos: int) -> tuple[Any, int]:
+def _u(fmt: str, buf: bytes | memoryview, pos: int) -> tuple[Any, int]:
     size = struct.calcsize(fmt)
     if pos + size > len(buf):
         raise _Truncated
     return struct.unpack_from(fmt, buf, pos)[0], pos + size
 
 
-def _s(buf: bytes, pos: int) -> tuple[bytes, int]:
+def _s(buf: bytes | memoryview, pos: int) -> tuple[bytes, int]:
     n, pos = _u("<I", buf, pos)
     if pos + n > len(buf):
         raise _Truncated
-    return buf[pos : pos + n], pos + n
+    return bytes(buf[pos : pos + n]), pos + n
 
 
-def _decompress(data: bytes, compression: str, size: int) -> bytes:
+def _decompress(data: bytes | memoryview, compression: str, size: int) -> bytes:
     if compression == "":
-        return data
+        return bytes(data)
     if compression == "zstd":
         if sys.version_info >= (3, 14):
             from compression import zstd
         else:
             from backports import zstd
-        return zstd.decompress(data)
+        return zstd.decompress(bytes(data))
     if compression == "lz4":
         from lz4.frame import decompress
 
-        return decompress(data)
+        return decompress(bytes(data))
     raise BagError(f"unsupported MCAP chunk compression {compression!r}")
 
 
 class _McapScan:
-    """Sequential scan of MCAP records, tolerant of a missing summary/footer.
+    """Sequential scan of MCAP records that needs no summary, index or footer.
 
     Reads Schema, Channel and Message records at top level and inside chunks
-    and stops cleanly at the first incomplete record; ``complete`` tells
-    whether the footer was reached.
+    (any compression rosbag2 writes) and stops at the first incomplete record;
+    the records of an uncompressed chunk that was cut are still read.
+    ``complete`` tells whether the file ended with its footer and magic.
     """
 
-    def __init__(self, files: list[Path]) -> None:
-        self.files = files
+    def __init__(self) -> None:
+        self.schemas: dict[int, str] = {}
         self.channels: dict[int, tuple[str, str]] = {}
+        self.messages: list[tuple[str, int, bytes]] = []
         self.complete = True
         self.damage: list[str] = []
 
-    def _records(self, buf: bytes, pos: int, where: str) -> Iterator[tuple[str, int, bytes]]:
+    def scan_file(self, name: str, buf: bytes) -> None:
+        if not buf.startswith(_MCAP_MAGIC):
+            self.complete = False
+            self.damage.append(f"{name}: not an MCAP file (no magic)")
+            return
+        before = len(self.damage)
+        footer = self._records(memoryview(buf), len(_MCAP_MAGIC), name)
+        if not footer or not buf.endswith(_MCAP_MAGIC):
+            self.complete = False
+            if len(self.damage) == before:
+                self.damage.append(f"{name}: ends without summary and footer (not closed)")
+
+    def _records(self, buf: memoryview, pos: int, where: str) -> bool:
+        """Scan records from ``pos``; True if a footer was reached."""
         n = len(buf)
         while pos < n:
+            if pos + 9 > n:
+                self._cut(where, pos)
+                return False
+            op = buf[pos]
+            length = struct.unpack_from("<Q", buf, pos + 1)[0]
+            start, pos = pos + 9, pos + 9 + length
+            if pos > n:
+                self._cut(where, start - 9)
+                if op == _OP_CHUNK:
+                    self._partial_chunk(buf[start:], where)
+                return False
+            body = buf[start:pos]
             try:
-                op, p = _u("<B", buf, pos)
-                length, p = _u("<Q", buf, p)
-                if p + length > n:
-                    raise _Truncated
-            except _Truncated:
-                self.complete = False
-                self.damage.append(f"{where}: incomplete record at byte {pos}")
-                # An uncompressed chunk that was cut still holds whole records.
-                if pos + 9 <= n and buf[pos] == _OP_CHUNK:
-                    yield from self._partial_chunk(buf[pos + 9 :], where)
-                return
-            body = buf[p : p + length]
-            pos = p + length
-            if op == _OP_FOOTER:
-                return
-            try:
+                if op == _OP_FOOTER:
+                    return True
                 if op == _OP_SCHEMA:
-                    continue  # types come from the channels' schema names
-                if op == _OP_CHANNEL:
+                    sid, q = _u("<H", body, 0)
+                    name, q = _s(body, q)
+                    self.schemas[sid] = name.decode()
+                elif op == _OP_CHANNEL:
                     cid, q = _u("<H", body, 0)
                     sid, q = _u("<H", body, q)
                     topic, q = _s(body, q)
-                    self.channels[cid] = (topic.decode(), str(sid))
+                    self.channels[cid] = (topic.decode(), self.schemas.get(sid, ""))
                 elif op == _OP_MESSAGE:
-                    cid, q = _u("<H", body, 0)
-                    log_time = struct.unpack_from("<Q", body, 6)[0]
-                    if cid in self.channels:
-                        yield self.channels[cid][0], log_time, bytes(body[22:])
+                    cid, _ = _u("<H", body, 0)
+                    log_time, _ = _u("<Q", body, 6)
+                    if cid in self.channels and len(body) >= 22:
+                        self.messages.append((self.channels[cid][0], log_time, bytes(body[22:])))
                 elif op == _OP_CHUNK:
-                    q = 8 + 8
-                    usize, q = _u("<Q", body, q)
-                    q += 4  # crc
-                    comp, q = _s(body, q)
+                    usize, q = _u("<Q", body, 16)
+                    comp, q = _s(body, q + 4)
                     clen, q = _u("<Q", body, q)
-                    data = _decompress(body[q : q + clen], comp.decode(), usize)
-                    yield from self._records(data, 0, where)
-            except (_Truncated, struct.error, UnicodeDecodeError) as e:
-                self.damage.append(f"{where}: bad record (opcode {op:#x}) at byte {pos - length - 9}: {e}")
+                    if q + clen > len(body):
+                        raise _Truncated
+                    self._records(memoryview(_decompress(body[q : q + clen], comp.decode(), usize)), 0, where)
+            except (_Truncated, struct.error, UnicodeDecodeError, ValueError) as e:
+                self.complete = False
+                self.damage.append(f"{where}: bad record (opcode {op:#x}) at byte {start - 9}: {e!r}")
+            except BagError:
+                raise
+            except Exception as e:  # a decompressor's error on a damaged chunk
+                self.complete = False
+                self.damage.append(f"{where}: unreadable chunk at byte {start - 9}: {e}")
+        return False
 
-    def _partial_chunk(self, body: bytes, where: str) -> Iterator[tuple[str, int, bytes]]:
+    def _cut(self, where: str, pos: int) -> None:
+        self.complete = False
+        self.damage.append(f"{where}: incomplete record at byte {pos} (file truncated)")
+
+    def _partial_chunk(self, body: memoryview, where: str) -> None:
         try:
-            q = 8 + 8 + 8 + 4
-            comp, q = _s(body, q)
+            comp, q = _s(body, 28)
             _, q = _u("<Q", body, q)
         except _Truncated:
             return
         if comp == b"":
             saved = len(self.damage)
-            yield from self._records(body[q:], 0, where)
-            del self.damage[saved:]  # the cut is already reported
-
-    def messages(self) -> Iterator[tuple[str, int, bytes]]:
-        for f in self.files:
-            buf = f.read_bytes()
-            if not buf.startswith(_MCAP_MAGIC):
-                self.complete = False
-                self.damage.append(f"{f.name}: not an MCAP file (no magic)")
-                continue
-            before = len(self.damage)
-            yield from self._records(buf, len(_MCAP_MAGIC), f.name)
-            if not buf.endswith(_MCAP_MAGIC) or len(buf) < 2 * len(_MCAP_MAGIC):
-                self.complete = False
-                if len(self.damage) == before:
-                    self.damage.append(f"{f.name}: ends without summary and footer (not closed)")
+            self._records(body[q:], 0, where)
+            del self.damage[saved:]  # the cut is reported once
 
 
-def _mcap_topics(files: list[Path]) -> tuple[dict[str, str], dict[str, list[Any]]]:
-    """Topic names and types from the Channel and Schema records of MCAP files."""
-    from rosbags.rosbag2.metadata import parse_qos
-
-    topics: dict[str, str] = {}
-    qos: dict[str, list[Any]] = {}
-    schemas: dict[int, str] = {}
-
-    def walk(buf: bytes, pos: int) -> None:
-        n = len(buf)
-        while pos + 9 <= n:
-            op = buf[pos]
-            length = struct.unpack_from("<Q", buf, pos + 1)[0]
-            p = pos + 9
-            if p + length > n:
-                if op == _OP_CHUNK and p + 40 <= n:
-                    body = buf[p:]
-                    try:
-                        comp, q = _s(body, 28)
-                        _, q = _u("<Q", body, q)
-                    except _Truncated:
-                        return
-                    if comp == b"":
-                        walk(body[q:], 0)
-                return
-            body = buf[p : p + length]
-            pos = p + length
-            try:
-                if op == _OP_SCHEMA:
-                    sid = struct.unpack_from("<H", body, 0)[0]
-                    name, _ = _s(body, 2)
-                    schemas[sid] = name.decode()
-                elif op == _OP_CHANNEL:
-                    cid, sid = struct.unpack_from("<HH", body, 0)
-                    topic, q = _s(body, 4)
-                    _, q = _s(body, q)  # message encoding
-                    mlen, q = _u("<I", body, q)
-                    end = q + mlen
-                    meta: dict[str, str] = {}
-                    while q < end:
-                        k, q = _s(body, q)
-                        v, q = _s(body, q)
-                        meta[k.decode()] = v.decode()
-                    topics[topic.decode()] = schemas.get(sid, "")
-                    if meta.get("offered_qos_profiles"):
-                        try:
-                            qos[topic.decode()] = parse_qos(meta["offered_qos_profiles"])
-                        except Exception:
-                            qos[topic.decode()] = []
-                elif op == _OP_CHUNK:
-                    usize = struct.unpack_from("<Q", body, 16)[0]
-                    comp, q = _s(body, 28)
-                    clen, q = _u("<Q", body, q)
-                    walk(_decompress(body[q : q + clen], comp.decode(), usize), 0)
-                elif op == _OP_FOOTER:
-                    return
-            except (_Truncated, struct.error, UnicodeDecodeError):
-                continue
-
+def _read_mcap(path: Path, files: list[Path], meta: dict[str, Any] | None) -> _Source:
+    scan = _McapScan()
     for f in files:
-        buf = f.read_bytes()
-        if buf.startswith(_MCAP_MAGIC):
-            walk(buf, len(_MCAP_MAGIC))
-    return topics, qos
+        scan.scan_file(f.name, _file_bytes(f))
+    topics = {t: ty for t, ty in scan.channels.values()}
+    return _Source("mcap", topics, scan.messages, scan.damage, scan.complete)
 
 
-def _open_recover(path: Path, storage: str, files: list[Path]) -> _Source:
-    """Read whatever complete records a bag that was not closed holds."""
-    if storage == "mcap":
-        topics, qos = _mcap_topics(files)
-        scan = _McapScan(files)
-        src = _Source("mcap", topics, qos, iter(()))
-
-        def gen() -> Iterator[tuple[str, int, bytes]]:
-            yield from scan.messages()
-            src.warnings.extend(scan.damage)
-
-        src.messages = gen()
-        return src
-    topics = {}
-    qos: dict[str, list[Any]] = {}
-    src = _Source("sqlite3", topics, qos, iter(()))
-    conns = []
+def _read_sqlite(path: Path, files: list[Path]) -> _Source:
+    topics: dict[str, str] = {}
+    messages: list[tuple[str, int, bytes]] = []
+    warnings: list[str] = []
+    complete = True
     for f in files:
         try:
-            conn = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
-            rows = conn.execute("SELECT id, name, type FROM topics").fetchall()
+            db = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
         except sqlite3.Error as e:
-            raise BagError(f"{path}: sqlite3 storage {f.name} is damaged beyond recovery: {e}") from None
-        ids = {}
-        for tid, name, typ in rows:
-            topics[name] = typ
-            ids[tid] = name
-        conns.append((f, conn, ids))
-
-    def gen() -> Iterator[tuple[str, int, bytes]]:
-        for f, conn, ids in conns:
+            raise BagError(f"{path}: cannot open {f.name}: {e}") from None
+        try:
             try:
-                for tid, ts, data in conn.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id"):
-                    if tid in ids:
-                        yield ids[tid], ts, bytes(data)
+                rows = db.execute("SELECT id, name, type FROM topics").fetchall()
             except sqlite3.Error as e:
-                src.warnings.append(f"{f.name}: reading stopped at damaged data: {e}")
-            finally:
-                conn.close()
-
-    src.messages = gen()
-    return src
+                raise BagError(f"{path}: {f.name} is not readable rosbag2 sqlite3 storage ({e})") from None
+            ids = {}
+            for tid, name, typ in rows:
+                topics[name] = typ
+                ids[tid] = name
+            try:
+                for tid, ts, data in db.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id"):
+                    if tid in ids:
+                        messages.append((ids[tid], int(ts), bytes(data)))
+            except sqlite3.Error as e:
+                complete = False
+                warnings.append(f"{f.name}: reading stopped at damaged data after {len(messages)} messages: {e}")
+        finally:
+            db.close()
+    return _Source("sqlite3", topics, messages, warnings, complete)
 
 
 def _open(path: str | Path, recover: bool) -> _Source:
+    """Read a bag's storage files; refuse (unless ``recover``) one not closed or damaged."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such file or directory")
     if path.is_file():
-        if path.suffix in (".mcap", ".db3") and path.parent.is_dir():
+        if path.suffix in (".mcap", ".db3"):
             raise BagError(f"{path}: give the bag's directory ({path.parent}), not its storage file")
         raise BagError(f"{path}: not a bag (a rosbag2 bag is a directory)")
-    storage, files = _storage_files(path)
     meta = _metadata(path)
-    if not files and meta is None:
+    storage, files = _storage_files(path, meta)
+    if not files:
         if not any(path.iterdir()):
             raise BagError(f"{path}: empty directory, not a bag")
+        if meta is not None:
+            raise BagError(f"{path}: metadata.yaml names no storage file")
         raise BagError(f"{path}: not a bag (no metadata.yaml, no .mcap or .db3 file)")
-    if meta is not None and not recover:
-        try:
-            return _open_rosbags(path)
-        except BagError as e:
-            if not files:
-                raise
-            raise BagError(f"{e}; the file may be truncated: try recovery (--recover)") from None
-    if not files:
-        raise BagError(f"{path}: metadata.yaml names no storage file that exists")
+    hint = "read what it holds with recovery (--recover)"
     if meta is None and not recover:
+        raise BagError(f"{path}: the bag was not closed (no metadata.yaml: the recorder was killed?); {hint}")
+    src = _read_mcap(path, files, meta) if storage == "mcap" else _read_sqlite(path, files)
+    if meta is not None:
+        for entry in meta.get("topics_with_message_count") or []:
+            tm = entry.get("topic_metadata", {}) if isinstance(entry, dict) else {}
+            if tm.get("name") and tm.get("type"):
+                src.topics.setdefault(str(tm["name"]), str(tm["type"]))
+        if str(meta.get("compression_mode", "")).lower() == "message":
+            try:
+                src.messages = [(t, ts, _decompress(raw, "zstd", 0)) for t, ts, raw in src.messages]
+            except Exception as e:
+                raise BagError(f"{path}: cannot decompress messages: {e}") from None
+    if not src.complete and not recover:
+        kept = len(src.messages)
         raise BagError(
-            f"{path}: the bag was not closed (no metadata.yaml: the recorder was killed?); "
-            "read what it holds with recovery (--recover)"
+            f"{path}: the bag is damaged or truncated ({'; '.join(src.warnings[:3])}); "
+            f"{kept} complete messages before the damage: {hint}"
         )
-    return _open_recover(path, storage, files)
+    return src
 
 
 def bag_topics(path: str | Path, recover: bool = False) -> dict[str, str]:
@@ -1045,6 +990,6 @@ def read_run(path: str | Path, recover: bool = False) -> Run:
         padded=padded,
         topics=dict(src.topics),
         storage=src.storage,
-        recovered=recover and (bool(src.warnings) or _metadata(path) is None),
+        recovered=recover and (not src.complete or _metadata(path) is None),
         warnings=warnings,
     )
