@@ -36,10 +36,11 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
+import sympy as sp
 
 from sip_plant import model
 from sip_plant.params import PlantParams
-from sip_plant.series import Series, series
+from sip_plant.series import SYMBOLS, Series, series
 
 __all__ = [
     "METHODS",
@@ -219,6 +220,38 @@ def solve_are(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float) -> np.ndarr
     return P
 
 
+def _monomial_evaluator(expr: sp.Expr) -> Any:
+    """Evaluate a polynomial in ``SYMBOLS`` on a batch ``X`` of shape (N, 4).
+
+    The powers of each state are formed by repeated multiplication and shared
+    between the monomials (numpy's ``**`` with an exponent above 2 is a
+    general ``pow``, several times slower than a product).
+    """
+    terms = [(float(c), e) for e, c in sp.Poly(expr, *SYMBOLS).terms()]
+
+    def evaluate(X: np.ndarray) -> np.ndarray:
+        cols = [X[:, i] for i in range(4)]
+        powers: dict[tuple[int, int], np.ndarray] = {}
+
+        def power(i: int, k: int) -> np.ndarray:
+            if k == 1:
+                return cols[i]
+            if (i, k) not in powers:
+                powers[(i, k)] = power(i, k - 1) * cols[i]
+            return powers[(i, k)]
+
+        total = np.zeros(X.shape[0])
+        for c, e in terms:
+            term = None
+            for i, k in enumerate(e):
+                if k:
+                    term = power(i, k) if term is None else term * power(i, k)
+            total += c * term if term is not None else c
+        return total
+
+    return evaluate
+
+
 # --------------------------------------------------------------- the laws
 
 
@@ -305,7 +338,9 @@ class PowerSeries(Stabilizer):
     """Power-series law with constant B, (3.32).
 
     ``u = -R^-1 B0^T [P X - N P f3(X)] = -K X + G f3(X)``, with the row
-    ``G = R^-1 B0^T N P`` precomputed.
+    ``G = R^-1 B0^T N P`` precomputed and ``G f3(X)`` expanded once into a
+    single cubic polynomial of the state (from the symbolic ``f3`` of the
+    model), evaluated with floats on one state and with numpy on a batch.
     """
 
     method = "power_series"
@@ -313,17 +348,18 @@ class PowerSeries(Stabilizer):
     def __init__(self, p: PlantParams, Q: Any, R: Any) -> None:
         super().__init__(p, Q, R)
         self.G = self.B0 @ self.N @ self.P / self.R
-        self._g = tuple(float(v) for v in self.G)
-        self._f3 = self.series.f3_scalar
+        # G f3(X) is one cubic polynomial of the state: build it once from the
+        # symbolic f3 of the model and evaluate it without forming f3.
+        cubic = sp.expand(sum(float(g) * fi for g, fi in zip(self.G, self.series.f3_expr, strict=True)))
+        self._cubic_scalar = sp.lambdify(SYMBOLS, cubic, modules="math")
+        self._cubic_batch = _monomial_evaluator(cubic)
 
     def _scalar(self, x: float, a: float, v: float, w: float) -> float:
         k0, k1, k2, k3 = self._k
-        g0, g1, g2, g3 = self._g
-        f0, f1, f2, f3 = self._f3(x, a, v, w)
-        return g0 * f0 + g1 * f1 + g2 * f2 + g3 * f3 - (k0 * x + k1 * a + k2 * v + k3 * w)
+        return self._cubic_scalar(x, a, v, w) - (k0 * x + k1 * a + k2 * v + k3 * w)
 
     def _batch(self, X: np.ndarray) -> np.ndarray:
-        return self.series.f3(X) @ self.G - X @ self.K
+        return self._cubic_batch(X) - X @ self.K
 
 
 class PowerSeriesStateQ(PowerSeries):
@@ -354,7 +390,7 @@ class PowerSeriesStateQ(PowerSeries):
         return super()._scalar(x, a, v, w) + h0 * x**3 + h1 * a**3 + h2 * v**3 + h3 * w**3
 
     def _batch(self, X: np.ndarray) -> np.ndarray:
-        return super()._batch(X) + (X**3) @ self.H
+        return super()._batch(X) + (X * X * X) @ self.H
 
 
 class PowerSeriesStateB(Stabilizer):
