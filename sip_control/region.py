@@ -227,23 +227,36 @@ def first_failure_angle(
     step: float = 0.01,
     dt: float = 1e-3,
     control_period: float = 1e-3,
+    coarse: float = 0.25,
 ) -> float:
     """The first initial angle (deg, other states 0) that the controller fails.
 
-    Scans ``alpha0 = lo, lo + step, ...`` up to ``hi`` in one batch, as the
-    seed repeats simulations with increasing angle.
+    As the seed repeats simulations with increasing angle: a scan of
+    ``alpha0 = lo, lo + coarse, ...`` up to ``hi`` finds the first failing
+    angle to ``coarse``; a second scan at ``step`` over the interval before it
+    refines it. (A failing island narrower than ``coarse`` before the first
+    coarse failure would be missed.)
 
     Returns
     -------
     float
         The smallest failing angle (deg), or ``nan`` if all succeed.
     """
-    angles = np.arange(lo, hi + step / 2, step)
-    X0 = np.zeros((len(angles), 4))
-    X0[:, 1] = np.radians(angles)
-    ok, _ = simulate_region(controller, X0, p, criterion, limits, dt, control_period)
-    bad = np.flatnonzero(~ok)
-    return float(angles[bad[0]]) if len(bad) else float("nan")
+
+    def scan(a0: float, a1: float, h: float) -> float:
+        angles = a0 + h * np.arange(int(np.floor((a1 - a0) / h + 1e-9)) + 1)
+        if angles[-1] < a1 - 1e-9:
+            angles = np.append(angles, a1)  # the end is known to fail
+        X0 = np.zeros((len(angles), 4))
+        X0[:, 1] = np.radians(angles)
+        ok, _ = simulate_region(controller, X0, p, criterion, limits, dt, control_period)
+        bad = np.flatnonzero(~ok)
+        return float(angles[bad[0]]) if len(bad) else float("nan")
+
+    first = scan(lo, hi, max(coarse, step))
+    if np.isnan(first) or coarse <= step or first <= lo:
+        return first
+    return scan(max(lo, first - coarse), first, step)
 
 
 class Progress:
