@@ -29,6 +29,7 @@ setup(
             "recorder = sip_control.nodes.recorder:main",
             "plant_sim = sip_plant.nodes.plant_sim:main",
             "stabilizer = sip_control.nodes.stabilizer:main",
+            "swingup = sip_control.nodes.swingup:main",
             "supervisor = sip_control.nodes.supervisor:main",
             "plant_bridge = sip_plant.nodes.plant_bridge:main",
         ],
