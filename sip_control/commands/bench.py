@@ -1,0 +1,222 @@
+"""``sip bench``: cost of the control laws and throughput of the batch simulator.
+
+Three figures from one run:
+
+1. microseconds per controller evaluation on one state, for every law of
+   :mod:`sip_control.stabilizers` (and SDRE with scipy's Riccati solver),
+   and SDRE's cost as a multiple of the constant-B power-series law (3.32);
+2. batch simulation (:func:`sip_plant.integrate.simulate`, RK4 at 1 ms,
+   controller sampled and held every 1 ms, end stops on) of many
+   trajectories at once, in trajectory-seconds per wall-second;
+3. the same closed loop integrated one trajectory at a time by
+   :func:`scipy.integrate.solve_ivp` (RK45), the controller evaluated as a
+   continuous function of the state at every right-hand-side call, on a
+   sample of trajectories, scaled to the same figure; and the ratio.
+
+The comparison is made fair in accuracy: the RK4 integration error is
+measured against the same sampled loop at a ten times smaller step, the
+solve_ivp error against a DOP853 solution at rtol 1e-11; solve_ivp is timed
+at the loosest rtol (1e-3, 1e-4, ..., 1e-10; atol = 1e-3 rtol) whose error is
+no larger than RK4's; this is the headline ratio. It is also timed at scipy's
+default rtol 1e-3 (the most favourable to solve_ivp, and far less accurate).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+from ._stabilizer_args import CommandError, add_weight_arguments, build_stabilizer, load_plant, report
+
+HELP = "microseconds per control-law evaluation; batch-simulation throughput against solve_ivp"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_weight_arguments(p, method_default=None)
+    p.add_argument(
+        "--sim-method",
+        default="power_series",
+        choices=("lqr", "power_series"),
+        help="law of the closed loop in the throughput test (default power_series)",
+    )
+    p.add_argument("--n-traj", type=int, default=10000, help="trajectories in the batch (default 10000)")
+    p.add_argument(
+        "--horizon", type=float, default=2.0, help="simulated time per trajectory, s (default 2; 10 s is 5x longer)"
+    )
+    p.add_argument("--ivp-sample", type=int, default=20, help="trajectories timed with solve_ivp (default 20)")
+    p.add_argument("--calls", type=int, default=20000, help="evaluations per law timed (SDRE: calls/40)")
+    p.add_argument("--seed", type=int, default=1, help="random seed of the initial states")
+    p.add_argument("--quick", action="store_true", help="small sizes, a few seconds (smoke test)")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+
+
+def _time_calls(stab, states, n: int, repeats: int = 3) -> float:
+    """Best of ``repeats`` of the mean time per single-state call (s)."""
+    m = len(states)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for k in range(n):
+            stab(states[k % m])
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+def _initial_states(n: int, seed: int):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    X0 = np.zeros((n, 4))
+    X0[:, 0] = rng.uniform(-0.05, 0.05, n)  # m
+    X0[:, 1] = np.radians(rng.uniform(-10.0, 10.0, n))  # rad
+    X0[:, 3] = np.radians(rng.uniform(-20.0, 20.0, n))  # rad/s
+    return X0
+
+
+def _ivp_rhs(stab, p, vmax):
+    from sip_plant.model import scalar_accelerations
+
+    acc = scalar_accelerations(p)
+
+    def rhs(t, X):
+        u = stab(X)
+        u = vmax if u > vmax else (-vmax if u < -vmax else u)
+        xdd, add = acc(X[1], X[2], X[3], u)
+        return [X[2], X[3], xdd, add]
+
+    return rhs
+
+
+def run(args: argparse.Namespace) -> int:
+    if "numpy" not in sys.modules:
+        # small LAPACK calls (the SDRE's 4x4 Riccati solves) are several times
+        # slower with BLAS threads competing for a few busy cores
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from sip_control.stabilizers import METHODS, SDRE
+    from sip_plant.integrate import simulate
+
+    if args.quick:
+        args.n_traj, args.horizon, args.ivp_sample, args.calls = 500, 0.25, 4, 2000
+    try:
+        if args.n_traj < 1 or args.ivp_sample < 1 or args.calls < 1 or not args.horizon > 0:
+            raise CommandError("--n-traj, --ivp-sample, --calls and --horizon must be positive")
+        p, limits = load_plant(args.config)
+        laws = {m: build_stabilizer(args, p, m) for m in METHODS}
+    except CommandError as e:
+        return report("bench", e)
+    laws["sdre (scipy solver)"] = SDRE(p, laws["lqr"].Q, laws["lqr"].R, solver="scipy")
+    out: dict = {"per_call_us": {}}
+    say = (lambda *a: None) if args.json else print
+
+    # 1. per-call cost, one state at a time
+    states = [X for X in _initial_states(64, args.seed + 1)]
+    qd = " ".join(f"{v:g}" for v in np.diag(laws["lqr"].Q))
+    say(f"controller evaluation, one state (best of 3; Q = diag({qd}), R = {args.R:g}):")
+    for name, stab in laws.items():
+        n = max(10, args.calls // 40) if name.startswith("sdre") else args.calls
+        us = 1e6 * _time_calls(stab, states, n)
+        out["per_call_us"][name] = us
+        say(f"  {name:24s} {us:10.2f} us/call   ({n} calls)")
+    ratio = out["per_call_us"]["sdre"] / out["per_call_us"]["power_series"]
+    out["sdre_over_power_series"] = ratio
+    say(f"  SDRE costs {ratio:.0f}x the constant-B power-series law (3.32)")
+
+    # 2. batch RK4 simulation
+    dt, T, N = 1e-3, args.horizon, args.n_traj
+    stab = laws[args.sim_method]
+    X0 = _initial_states(N, args.seed)
+    t0 = time.perf_counter()
+    traj = simulate(stab, X0, T, p, dt=dt, control_period=dt, limits=limits)
+    wall_batch = time.perf_counter() - t0
+    batch_rate = N * T / wall_batch
+    settled = float(np.mean(np.abs(traj.X[-1, :, 1]) < np.radians(1.0)))
+
+    # accuracy of the fixed step: the same sampled loop at dt/10
+    M_acc = min(3, N)
+    fine = simulate(stab, X0[:M_acc], T, p, dt=dt / 10, control_period=dt, limits=limits)
+    err_rk4 = float(np.max(np.abs(traj.X[:, :M_acc] - fine.X)))
+
+    # 3. solve_ivp, one trajectory at a time, continuous controller
+    rhs = _ivp_rhs(stab, p, limits.voltage)
+    t_eval = traj.t
+    refs = [
+        solve_ivp(rhs, (0.0, T), X0[i], method="DOP853", rtol=1e-11, atol=1e-13, t_eval=t_eval).y.T
+        for i in range(M_acc)
+    ]
+
+    def ivp_error(rtol: float) -> float:
+        """Max |state error| of RK45 at this rtol against the DOP853 references."""
+        errs = []
+        for i in range(M_acc):
+            sol = solve_ivp(rhs, (0.0, T), X0[i], rtol=rtol, atol=1e-3 * rtol, t_eval=t_eval)
+            errs.append(float(np.max(np.abs(sol.y.T - refs[i]))))
+        return max(errs)
+
+    # the loosest rtol as accurate as RK4 (or the tightest tried)
+    for matched in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10):
+        err_matched = ivp_error(matched)
+        if err_matched <= err_rk4:
+            break
+    M = min(args.ivp_sample, N)
+    ivp = {}
+    for label, rtol in (("default", 1e-3), ("matched", matched)):
+        t0 = time.perf_counter()
+        nfev = 0
+        for i in range(M):
+            sol = solve_ivp(rhs, (0.0, T), X0[i], method="RK45", rtol=rtol, atol=1e-3 * rtol, t_eval=t_eval)
+            nfev += sol.nfev
+        wall = time.perf_counter() - t0
+        err = ivp_error(rtol) if label == "default" else err_matched
+        ivp[label] = {
+            "rtol": rtol,
+            "atol": 1e-3 * rtol,
+            "max_error": err,
+            "wall_s": wall,
+            "nfev_per_traj": nfev / M,
+            "traj_s_per_s": M * T / wall,
+            "speedup": batch_rate / (M * T / wall),
+        }
+    out.update(
+        {
+            "sim_method": args.sim_method,
+            "n_traj": N,
+            "horizon_s": T,
+            "dt_s": dt,
+            "batch_wall_s": wall_batch,
+            "batch_traj_s_per_s": batch_rate,
+            "batch_settled_fraction": settled,
+            "rk4_max_error": err_rk4,
+            "ivp_sample": M,
+            "ivp": ivp,
+            "speedup": ivp["matched"]["speedup"],
+        }
+    )
+    say(
+        f"batch simulation, {args.sim_method}: {N} trajectories x {T:g} s at {dt * 1e3:g} ms RK4 steps "
+        f"(controller held {dt * 1e3:g} ms), {wall_batch:.2f} s wall; max error {err_rk4:.2g} "
+        "(against dt/10)"
+    )
+    say(f"  {batch_rate:12.1f} trajectory-s per wall-s   ({100 * settled:.1f} % within 1 deg at the end)")
+    say(f"solve_ivp RK45, one trajectory at a time, controller continuous in the state, {M} trajectories:")
+    for label, r in ivp.items():
+        note = {"default": "scipy's default rtol", "matched": "loosest rtol as accurate as RK4"}[label]
+        if label == "matched" and r["max_error"] > err_rk4:
+            note = "tightest rtol tried; still less accurate than RK4"
+        say(
+            f"  rtol {r['rtol']:g} atol {r['atol']:g} ({note}): max error {r['max_error']:.2g}, "
+            f"{r['nfev_per_traj']:.0f} evaluations per trajectory, {r['wall_s']:.2f} s wall"
+        )
+        say(f"  {r['traj_s_per_s']:12.1f} trajectory-s per wall-s   batch / solve_ivp = {r['speedup']:.0f}x")
+    say(
+        f"batch / solve_ivp at matched accuracy: {ivp['matched']['speedup']:.0f}x (goal >= 100x); "
+        f"power-series law {out['per_call_us']['power_series']:.2f} us/call (goal < 20 us)"
+    )
+    if args.json:
+        print(json.dumps(out, indent=1))
+    return 0
