@@ -18,7 +18,8 @@ Parameters
   (default 1.0); a SIGKILL loses at most the messages received since;
 - ``discovery_period`` (double, s): how often the graph is polled (0.5);
 - ``extra_topics`` (string[]): topics outside ``/sip/`` to record
-  (default ``['/diagnostics']``).
+  (default ``['/diagnostics']``);
+- ``log_flushes`` (bool): log how many messages are safe after each flush.
 
 SIGINT and SIGTERM close the bag (summary, metadata.yaml). See
 ``docs/recording.md``.
@@ -106,6 +107,8 @@ class RecorderNode(Node):
             floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)]))
         self.declare_parameter("extra_topics", ["/diagnostics"], ParameterDescriptor(
             description="topics outside /sip/ to record", read_only=True))
+        self.declare_parameter("log_flushes", False, ParameterDescriptor(
+            description="log the number of messages safe on disk after each flush", read_only=True))
         out = self.get_parameter("output").value or str(default_output())
         self.extra = set(self.get_parameter("extra_topics").value)
         try:
@@ -116,7 +119,8 @@ class RecorderNode(Node):
         self._subs: dict[str, Any] = {}
         self.discover()
         self.create_timer(self.get_parameter("discovery_period").value, self.discover)
-        self.create_timer(self.get_parameter("flush_period").value, self.bag.flush)
+        self.log_flushes = bool(self.get_parameter("log_flushes").value)
+        self.create_timer(self.get_parameter("flush_period").value, self.flush)
         self.get_logger().info(f"recording to {self.bag.path} ({self.bag.storage})")
 
     def wanted(self, topic: str) -> bool:
@@ -151,6 +155,12 @@ class RecorderNode(Node):
     def on_message(self, topic: str, raw: bytes, info: dict[str, int]) -> None:
         stamp = info.get("received_timestamp") or time.time_ns()
         self.bag.write(topic, stamp, raw)
+
+    def flush(self) -> None:
+        """Make what was received so far survive a crash (timer callback)."""
+        self.bag.flush()
+        if self.log_flushes:
+            self.get_logger().info(f"flushed {sum(self.bag.counts.values())} messages")
 
     def close(self) -> None:
         """Close the bag (summary, metadata.yaml); called once on shutdown."""
