@@ -326,7 +326,8 @@ class PlantSimNode(Node):
     def close(self) -> None:
         """Write the loop figures (log and ``stats_file``)."""
         s = self.summary()
-        self.get_logger().info(format_summary(s))
+        # the context may already be shut down (signal): print rather than log to /rosout
+        print(f"plant_sim: {format_summary(s)}", file=sys.stderr, flush=True)
         if self.stats_file:
             with open(self.stats_file, "w") as fh:
                 json.dump(s, fh, indent=1)

@@ -1,0 +1,114 @@
+"""``sip launch``: command lines, clean stop of the processes, the launch file."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from graph_run import REPO, finish, launch
+
+from msg_adapters.bag import read_run
+from sip_control.commands import launch as L
+
+
+def _params(argv: list[str]) -> dict[str, str]:
+    return {a.split(":=")[0]: a.split(":=")[1] for a in argv if ":=" in a}
+
+
+def test_launch_file_compiles():
+    src = (REPO / "launch" / "sip.launch.py").read_text()
+    compile(src, "sip.launch.py", "exec")
+    assert "generate_launch_description" in src
+
+
+def test_command_lines_lockstep_and_realtime(tmp_path):
+    cfg = REPO / "config" / "sip.yaml"
+    o = L.GraphOptions(params=str(cfg), clock="lockstep", rate=1000.0, duration=3.0, record=True,
+                       bag=str(tmp_path / "b"), initial_state=[0.0, 0.1, 0.0, 0.0])
+    cmds = L.commands(o)
+    assert list(cmds)[0] == "plant_sim" and {"stabilizer", "supervisor", "recorder"} <= set(cmds)
+    assert list(cmds)[-1] == "recorder"
+    for argv in cmds.values():
+        assert argv[argv.index("--params-file") + 1] == str(cfg)
+    plant = _params(cmds["plant_sim"])
+    assert plant["clock"] == "lockstep" and float(plant["rate"]) == 1000.0 and float(plant["duration"]) == 3.0
+    assert plant["initial_state"] == "[0.0,0.1,0.0,0.0]"
+    assert int(plant["start_subscribers"]) == len(cmds) - 1
+    assert "'/sip/applied_voltage=1'" in plant["start_topics"]
+    assert _params(cmds["stabilizer"])["use_sim_time"] == "true"
+    assert _params(cmds["supervisor"])["use_sim_time"] == "true"
+    assert "use_sim_time" not in plant and "use_sim_time" not in _params(cmds["recorder"])
+    assert _params(cmds["recorder"])["output"] == str(tmp_path / "b")
+    o = L.GraphOptions(params=str(cfg), record=False)
+    cmds = L.commands(o)
+    assert "recorder" not in cmds and _params(cmds["stabilizer"])["use_sim_time"] == "false"
+    assert int(_params(cmds["plant_sim"])["start_subscribers"]) == len(cmds) - 1
+
+
+TRAP = """
+import signal, sys, time
+name = sys.argv[1]
+def h(s, f):
+    print(name, time.monotonic(), flush=True)
+    sys.exit(0)
+signal.signal(signal.SIGINT, h)
+time.sleep(60)
+"""
+
+
+def test_graph_stops_every_process_recorder_last(tmp_path):
+    script = tmp_path / "trap.py"
+    script.write_text(TRAP)
+    names = ["plant_sim", "stabilizer", "supervisor", "recorder"]
+    g = L.Graph({n: [sys.executable, str(script), n] for n in names}, log_dir=str(tmp_path / "logs"))
+    time.sleep(1.0)
+    exits = g.stop(timeout=5.0)
+    assert exits == dict.fromkeys(names, 0)
+    stopped = {n: float((tmp_path / "logs" / f"{n}.log").read_text().split()[1]) for n in names}
+    assert stopped["recorder"] >= max(v for n, v in stopped.items() if n != "recorder")
+
+
+def test_graph_kills_what_ignores_sigint(tmp_path):
+    g = L.Graph({"plant_sim": [sys.executable, "-c",
+                               "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                               "signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(60)"]})
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    assert g.stop(timeout=0.5)["plant_sim"] == -signal.SIGKILL
+    assert time.monotonic() - t0 < 5.0
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_realtime_launch_interrupted_shuts_down_cleanly(ros_env, tmp_path):
+    bag = tmp_path / "bag"
+    proc = launch(ros_env, tmp_path, "--clock", "realtime", "--record", "--bag", str(bag))
+    end = time.monotonic() + 60
+    while time.monotonic() < end and not (tmp_path / "logs" / "plant_sim.log").exists():
+        time.sleep(0.2)
+    while time.monotonic() < end and "first state" not in (tmp_path / "logs" / "plant_sim.log").read_text():
+        time.sleep(0.2)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGINT)
+    out = finish(proc, tmp_path, timeout=60)
+    assert "steps without a fresh command" in out
+    run = read_run(bag)
+    assert len(run.t) > 500  # about 3 s at 500 Hz
+    assert run.counts["/sip/voltage"] > 0  # how many in time is what sip bench-loop measures
+    assert [m for _, m in run.modes][-1] == "balance"
+
+
+def test_launch_reports_a_broken_params_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("not: [valid")
+    r = subprocess.run([sys.executable, "-m", "sip_control.cli", "launch", "--params", str(bad), "--no-record",
+                        "--duration", "1"], cwd=REPO, capture_output=True, text=True, timeout=60,
+                       env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "ROS_DOMAIN_ID": "231",
+                            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    assert r.returncode != 0
+    assert "Traceback" not in r.stderr
+    assert Path(bad).name in r.stderr or "error" in r.stderr.lower()
