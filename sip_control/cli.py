@@ -18,6 +18,7 @@ COMMANDS = {
     "bench": "sip_control.commands.bench",
     "region": "sip_control.commands.region",
     "calibrate": "sip_control.commands.calibrate",
+    "report": "sip_control.commands.report",
     "emulate": "sip_control.commands.emulate",
     "analyze": "sip_control.commands.analyze",
     "launch": "sip_control.commands.launch",

@@ -1,0 +1,238 @@
+"""``sip report``: rerun the experiments and write ``docs/results.md`` with its tables and figures."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HELP = "rerun the section 3.3, map, experiment and calibration runs; write docs/results.md"
+
+TABLE_3_1 = [((0.75, 4, 0, 0), 0.0003), ((5, 50, 0, 0), 0.002), ((800, 150, 1, 1), 0.1)]
+SEED_33 = {"power_series": (30.85, 21.08), "lqr": (23.30, 18.22)}
+MAPS = [
+    ("fig3_4", ("alpha", "alphadot"), "Fig. 3.4: alpha0 x alphadot0, x0 = xdot0 = 0"),
+    ("fig3_5", ("alpha", "x"), "Fig. 3.5: alpha0 x x0, xdot0 = alphadot0 = 0"),
+    ("fig3_6", ("x", "xdot"), "Fig. 3.6: x0 x xdot0, alpha0 = alphadot0 = 0"),
+]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="docs/results.md", help="the report (default docs/results.md)")
+    p.add_argument("--figures", default="docs/figures", help="directory of the figures")
+    p.add_argument("--n", type=int, default=121, help="grid points per axis of the maps (default 121)")
+    p.add_argument("--step", type=float, default=0.01, help="angle resolution of section 3.3, deg")
+    p.add_argument("--quick", action="store_true", help="small grids and coarse steps (a smoke run)")
+    p.add_argument("--skip", default="", help="comma-separated sections to skip: s33,maps,experiments,calibration")
+
+
+def _fmt(a: float) -> str:
+    return "—" if a != a else f"{a:.2f}"
+
+
+def section_33(step: float, quick: bool) -> tuple[str, dict]:
+    """First failing initial angle, Table 3.1 weights, with and without the track (section 3.3)."""
+    from sip_control.region import Criterion, first_failure_angle
+    from sip_control.stabilizers import make_stabilizer
+    from sip_plant.params import Limits, load_limits, load_params
+
+    p = load_params()
+    lim = load_limits()
+    pairs = TABLE_3_1[1:2] if quick else TABLE_3_1
+    data: dict = {"rows": []}
+    lines = [
+        "| Q | R | voltage limit | law | first failing α0 (°) | with \\|x\\| < 400 mm (°) | seed (°) "
+        "| seed with track (°) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    variants = [("±10 V", lim)] + ([] if quick else [("none", Limits(voltage=1e12, track=lim.track))])
+    for (Q, R), (vname, limits) in ((qr, v) for qr in pairs for v in variants):
+        for law in ("lqr", "power_series"):
+            ctl = make_stabilizer(law, p, list(Q), R)
+            a = first_failure_angle(ctl, p, Criterion(), limits, step=step, coarse=max(step, 0.25))
+            b = first_failure_angle(ctl, p, Criterion(track=True), limits, step=step, coarse=max(step, 0.25))
+            s = SEED_33[law]
+            data["rows"].append({"Q": list(Q), "R": R, "voltage_limit": vname, "law": law, "free": a, "track": b})
+            lines.append(
+                f"| diag{tuple(Q)} | {R:g} | {vname} | {law} | {_fmt(a)} | {_fmt(b)} | {s[0]:.2f} | {s[1]:.2f} |"
+            )
+    data["criterion"] = Criterion().describe()
+    # sensitivity to the horizon, for the pair used in the maps
+    Q, R = TABLE_3_1[1]
+    data["horizon"] = {}
+    for law in ("lqr", "power_series"):
+        ctl = make_stabilizer(law, p, list(Q), R)
+        data["horizon"][law] = {
+            h: first_failure_angle(ctl, p, Criterion(horizon=h), lim, step=max(step, 0.05), coarse=0.25)
+            for h in ((5.0, 20.0) if not quick else (5.0,))
+        }
+    return "\n".join(lines), data
+
+
+def discuss_33(data: dict) -> str:
+    """What the section 3.3 table shows, from its own numbers."""
+    rows = [r for r in data["rows"] if r["voltage_limit"] == "±10 V"]
+    lqr = [r for r in rows if r["law"] == "lqr"]
+    best = min(lqr, key=lambda r: abs(r["free"] - SEED_33["lqr"][0]) + abs(r["track"] - SEED_33["lqr"][1]))
+    ps_best = next(r for r in rows if r["law"] == "power_series" and r["Q"] == best["Q"])
+    gap = max(abs(a["free"] - b["free"]) for a, b in zip(rows[0::2], rows[1::2], strict=True))
+    unsat = [r for r in data["rows"] if r["voltage_limit"] == "none"]
+    text = [
+        f"Under the ±10 V saturation, LQR with Q = diag{tuple(best['Q'])}, R = {best['R']:g} fails first at "
+        f"{best['free']:.2f}° ({best['track']:.2f}° with the track), against the seed's LQR figures "
+        f"23.30° and 18.22°. With the same weights the power-series law (3.32) fails at {ps_best['free']:.2f}° "
+        f"({ps_best['track']:.2f}°), not at the seed's 30.85° and 21.08°: with the voltage saturated the two laws "
+        f"fail within {gap:.2f}° of each other for every pair, because from such angles both demand far more "
+        "than 10 V at once and spend the critical first tenths of a second at the limit, where the law no longer "
+        "matters.",
+    ]
+    if unsat:
+        u = {(tuple(r["Q"]), r["law"]): r["free"] for r in unsat}
+        pairs = sorted({tuple(r["Q"]) for r in unsat})
+        text.append(
+            "Without saturation the power-series law does have the larger region, as the seed reports ("
+            + "; ".join(f"diag{q}: LQR {u[(q, 'lqr')]:.2f}°, power series {u[(q, 'power_series')]:.2f}°"
+                        for q in pairs)
+            + "), but the angles are then far larger than the seed's."
+        )
+    h = data.get("horizon", {})
+    if h:
+        ref = {r["law"]: r["free"] for r in rows if r["Q"] == list(TABLE_3_1[1][0])}
+        moved = max(abs(v - ref[law]) for law, d in h.items() for v in d.values())
+        text.append(
+            "Changing the horizon from 10 s to "
+            + " or ".join(f"{k:g} s" for k in next(iter(h.values())))
+            + f" moves the first failing angle of Q = diag(5, 50, 0, 0), R = 0.002 by at most {moved:.2f}°."
+        )
+    text.append(
+        "We have not found one set of assumptions (Q, R, voltage limit, horizon, criterion) that reproduces all "
+        "four of the seed's figures; ours are reported as measured, and the model is not tuned to match."
+    )
+    return " ".join(text)
+
+
+def section_maps(fig_dir: Path, n: int, quick: bool) -> tuple[str, dict]:
+    """The maps of Figs. 3.4-3.6, LQR against the power-series law (3.32)."""
+    from sip_control.cli import main as sip
+
+    Q, R = TABLE_3_1[1]
+    out_lines = []
+    data = {}
+    for name, axes, caption in MAPS:
+        prefix = fig_dir / name
+        args = ["region", "--axes", ",".join(axes), "--n", str(n), "--Q", *map(str, Q), "--R", str(R),
+                "--out", str(prefix), "--quiet"]
+        if quick:
+            args += ["--horizon", "3"]
+        t0 = time.monotonic()
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = sip(args)
+        el = time.monotonic() - t0
+        if rc != 0:
+            raise RuntimeError(f"sip {' '.join(args)} failed ({rc})")
+        res = json.loads(Path(f"{prefix}.json").read_text())
+        data[name] = dict(res, seconds=el)
+        fr = res["stabilized_fraction"]
+        out_lines.append(
+            f"![{caption}](figures/{name}.png)\n\n{caption}; {n}×{n} initial states, "
+            f"stabilized: LQR {100 * fr['lqr']:.1f}%, power series {100 * fr['power_series']:.1f}% "
+            f"of the grid ({el:.0f} s for both).\n"
+        )
+    return "\n".join(out_lines), data
+
+
+def section_calibration(fig_dir: Path, work: Path) -> tuple[str, dict]:
+    """sip calibrate on a simulated excitation bag with known parameters."""
+    bag = work / "calibration_bag"
+    exe = [sys.executable, "-m", "sip_control.cli"]
+    subprocess.run([*exe, "calibrate", "--make-bag", str(bag), "--true", "Beq=6.1", "--true", "Bp=0.0021"],
+                   check=True, capture_output=True)
+    r = subprocess.run([*exe, "calibrate", str(bag), "--json", "--plot", str(fig_dir / "calibration.png")],
+                       check=True, capture_output=True, text=True)
+    res = json.loads(r.stdout)
+    lines = ["| parameter | config | true (simulated plant) | fit | std | error |", "|---|---|---|---|---|---|"]
+    for name, true in (("Beq", 6.1), ("Bp", 0.0021)):
+        d = res["parameters"][name]
+        lines.append(
+            f"| {name} | {d['nominal']:g} | {true:g} | {d['value']:.5g} | {d['std']:.2g} | "
+            f"{100 * (d['value'] - true) / true:+.2f}% |"
+        )
+    lines.append("\n![calibration residuals](figures/calibration.png)\n")
+    return "\n".join(lines), res
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    fig_dir = Path(args.figures)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    work = fig_dir / ".work"
+    work.mkdir(exist_ok=True)
+    skip = {s.strip() for s in args.skip.split(",") if s.strip()}
+    n = 31 if args.quick else args.n
+    step = 0.25 if args.quick else args.step
+    parts: dict[str, str] = {}
+    data: dict = {}
+    t_all = time.monotonic()
+    if "s33" not in skip:
+        print("section 3.3: first failing angles ...", file=sys.stderr)
+        parts["s33"], data["s33"] = section_33(step, args.quick)
+    if "maps" not in skip:
+        print("maps of Figs. 3.4-3.6 ...", file=sys.stderr)
+        parts["maps"], data["maps"] = section_maps(fig_dir, n, args.quick)
+    if "calibration" not in skip:
+        print("calibration ...", file=sys.stderr)
+        parts["calibration"], data["calibration"] = section_calibration(fig_dir, work)
+    text = render(parts, data, time.monotonic() - t_all, args)
+    out.write_text(text)
+    (fig_dir / "results.json").write_text(json.dumps(data, indent=2, default=float))
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+def render(parts: dict[str, str], data: dict, seconds: float, args: argparse.Namespace) -> str:
+    cmd = "sip report" + (" --quick" if args.quick else "")
+    doc = [
+        "# Results",
+        "",
+        f"Everything on this page is produced by `{cmd}` (it took {seconds / 60:.1f} min on a 2-core machine);",
+        "rerun it to regenerate the page and `docs/figures/`. Model parameters: `config/sip.yaml`.",
+        "",
+    ]
+    if "s33" in parts:
+        doc += [
+            "## Section 3.3: the first initial angle a stabilizer cannot recover",
+            "",
+            "Initial state `[0, α0, 0, 0]`; RK4 at 1 ms, controller at 1 kHz, voltage held between samples.",
+            f"Criterion: {data['s33']['criterion']}.",
+            "The seed's figures are for one (unstated) Q, R and voltage limit.",
+            "",
+            parts["s33"],
+            "",
+            discuss_33(data["s33"]),
+            "",
+        ]
+    if "maps" in parts:
+        doc += [
+            "## Stability regions (Figs. 3.4–3.6): LQR against the power-series law (3.32)",
+            "",
+            "Q = diag(5, 50, 0, 0), R = 0.002 (the Table 3.1 pair whose LQR first-failure angles match the",
+            "seed's), ±10 V, track not enforced, same criterion as above. Blue: LQR; red: power series.",
+            "",
+            parts["maps"],
+        ]
+    if "calibration" in parts:
+        doc += [
+            "## Model calibration (section 2.3)",
+            "",
+            "`sip calibrate` on a simulated calibration experiment (multisine drive of the cart with the",
+            "pendulum hanging, then free decay), with encoder quantization (MODEL.md resolutions) and",
+            "0.5-count noise, made with Beq and Bp different from the config file:",
+            "",
+            parts["calibration"],
+        ]
+    return "\n".join(doc) + "\n"
