@@ -17,8 +17,13 @@ The comparison is made fair in accuracy: the RK4 integration error is
 measured against the same sampled loop at a ten times smaller step, the
 solve_ivp error against a DOP853 solution at rtol 1e-11; solve_ivp is timed
 at the loosest rtol (1e-3, 1e-4, ..., 1e-10; atol = 1e-3 rtol) whose error is
-no larger than RK4's; this is the headline ratio. It is also timed at scipy's
-default rtol 1e-3 (the most favourable to solve_ivp, and far less accurate).
+no larger than RK4's (or the tightest, if none is): the headline ratio. It
+is also timed at scipy's default rtol 1e-3 (the most favourable case for
+solve_ivp, and far less accurate) and at rtol 1e-6.
+
+The batch is stepped as :func:`~sip_plant.integrate.simulate` steps it
+(``Plant.advance``, the controller held one step), without recording the
+states of every sample (10,000 x 2,000 states would be 640 MB).
 """
 
 from __future__ import annotations
@@ -99,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     from scipy.integrate import solve_ivp
 
     from sip_control.stabilizers import METHODS, SDRE
-    from sip_plant.integrate import simulate
+    from sip_plant.integrate import Plant, simulate
 
     if args.quick:
         args.n_traj, args.horizon, args.ivp_sample, args.calls = 500, 0.25, 4, 2000
@@ -127,24 +132,29 @@ def run(args: argparse.Namespace) -> int:
     out["sdre_over_power_series"] = ratio
     say(f"  SDRE costs {ratio:.0f}x the constant-B power-series law (3.32)")
 
-    # 2. batch RK4 simulation
+    # 2. batch RK4 simulation: the stepping of simulate() (Plant.advance, one
+    # held sample per step) without recording the 10,000 x K states
     dt, T, N = 1e-3, args.horizon, args.n_traj
+    K = int(round(T / dt))
     stab = laws[args.sim_method]
     X0 = _initial_states(N, args.seed)
+    plant = Plant(p, X0, dt, limits)
     t0 = time.perf_counter()
-    traj = simulate(stab, X0, T, p, dt=dt, control_period=dt, limits=limits)
+    for _ in range(K):
+        plant.advance(stab(plant.X), 1)
     wall_batch = time.perf_counter() - t0
     batch_rate = N * T / wall_batch
-    settled = float(np.mean(np.abs(traj.X[-1, :, 1]) < np.radians(1.0)))
+    settled = float(np.mean(np.abs(plant.X[:, 1]) < np.radians(1.0)))
 
     # accuracy of the fixed step: the same sampled loop at dt/10
     M_acc = min(3, N)
+    coarse = simulate(stab, X0[:M_acc], T, p, dt=dt, control_period=dt, limits=limits)
     fine = simulate(stab, X0[:M_acc], T, p, dt=dt / 10, control_period=dt, limits=limits)
-    err_rk4 = float(np.max(np.abs(traj.X[:, :M_acc] - fine.X)))
+    err_rk4 = float(np.max(np.abs(coarse.X - fine.X)))
 
     # 3. solve_ivp, one trajectory at a time, continuous controller
     rhs = _ivp_rhs(stab, p, limits.voltage)
-    t_eval = traj.t
+    t_eval = coarse.t
     refs = [
         solve_ivp(rhs, (0.0, T), X0[i], method="DOP853", rtol=1e-11, atol=1e-13, t_eval=t_eval).y.T
         for i in range(M_acc)
@@ -165,14 +175,14 @@ def run(args: argparse.Namespace) -> int:
             break
     M = min(args.ivp_sample, N)
     ivp = {}
-    for label, rtol in (("default", 1e-3), ("matched", matched)):
+    for label, rtol in (("default", 1e-3), ("typical", 1e-6), ("matched", matched)):
         t0 = time.perf_counter()
         nfev = 0
         for i in range(M):
             sol = solve_ivp(rhs, (0.0, T), X0[i], method="RK45", rtol=rtol, atol=1e-3 * rtol, t_eval=t_eval)
             nfev += sol.nfev
         wall = time.perf_counter() - t0
-        err = ivp_error(rtol) if label == "default" else err_matched
+        err = err_matched if label == "matched" else ivp_error(rtol)
         ivp[label] = {
             "rtol": rtol,
             "atol": 1e-3 * rtol,
@@ -205,7 +215,11 @@ def run(args: argparse.Namespace) -> int:
     say(f"  {batch_rate:12.1f} trajectory-s per wall-s   ({100 * settled:.1f} % within 1 deg at the end)")
     say(f"solve_ivp RK45, one trajectory at a time, controller continuous in the state, {M} trajectories:")
     for label, r in ivp.items():
-        note = {"default": "scipy's default rtol", "matched": "loosest rtol as accurate as RK4"}[label]
+        note = {
+            "default": "scipy's default rtol",
+            "typical": "a common choice",
+            "matched": "loosest rtol as accurate as RK4",
+        }[label]
         if label == "matched" and r["max_error"] > err_rk4:
             note = "tightest rtol tried; still less accurate than RK4"
         say(

@@ -1,0 +1,182 @@
+"""``sip linearize``, ``sip simulate`` and ``sip bench``, run in-process through the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sip_control.cli import main
+from sip_plant.params import load_params
+from sip_plant.series import linearize
+
+
+def run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_linearize_json(capsys):
+    code, out, _ = run(capsys, "linearize", "--json", "--Q", "5", "50", "0", "0", "--R", "0.002")
+    assert code == 0
+    doc = json.loads(out)
+    A0, B0 = linearize(load_params())
+    np.testing.assert_allclose(doc["A0"], A0)
+    np.testing.assert_allclose(doc["B0"], B0)
+    P, K = np.array(doc["P"]), np.array(doc["K"])
+    np.testing.assert_allclose(K, B0 @ P / 0.002)
+    eig = np.array([z["re"] + 1j * z["im"] for z in doc["closed_loop_eigenvalues"]])
+    np.testing.assert_allclose(np.sort_complex(eig), np.sort_complex(np.linalg.eigvals(A0 - np.outer(B0, K))))
+    assert np.all(eig.real < 0)
+    assert doc["method"] == "lqr" and doc["R"] == 0.002
+
+
+def test_linearize_text_and_full_matrix_q(capsys):
+    Q = np.diag([800.0, 150, 1, 1])
+    code, out, _ = run(capsys, "linearize", "--method", "power_series", "--Q", *map(str, Q.ravel()))
+    assert code == 0
+    for word in ("A0", "B0", "P", "K", "G", "closed-loop eigenvalues"):
+        assert word in out
+    assert "1.49671" in out and "3.46248" in out  # (3.9), (3.11)
+
+
+@pytest.mark.parametrize(
+    "argv,words",
+    [
+        (["--Q", "1", "2", "3"], "4 values"),
+        (["--Q", "0", "4", "0", "0"], "not detectable"),
+        (["--R", "-1"], "R must be > 0"),
+        (["--config", "/nonexistent/sip.yaml"], "config"),
+    ],
+)
+def test_linearize_bad_input_is_reported(capsys, argv, words):
+    code, out, err = run(capsys, "linearize", *argv)
+    assert code == 2
+    assert words in err and "Traceback" not in err
+    assert out == ""
+
+
+def test_linearize_broken_config_file(capsys, tmp_path):
+    bad = tmp_path / "sip.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    model: {M: -1}\n")
+    code, _, err = run(capsys, "linearize", "--config", str(bad))
+    assert code == 2 and "config" in err
+
+
+def test_simulate_writes_the_run_and_summarizes(capsys, tmp_path):
+    out_file = tmp_path / "run.npz"
+    code, out, _ = run(
+        capsys,
+        "simulate",
+        "--controller",
+        "power_series",
+        "--Q",
+        "800",
+        "150",
+        "1",
+        "1",
+        "--R",
+        "0.1",
+        "--x0",
+        "0",
+        "5",
+        "0",
+        "0",
+        "--duration",
+        "4",
+        "--rate",
+        "500",
+        "--out",
+        str(out_file),
+    )
+    assert code == 0
+    data = np.load(out_file)
+    assert data["X"].shape == (2001, 4) and data["t"][-1] == pytest.approx(4.0)
+    assert data["X"][0, 1] == pytest.approx(math.radians(5.0))
+    for word in ("max", "avg", "Vmax", "|Vm|avg", "int |Vm| dt", "settling time", "left the track: no"):
+        assert word in out
+    assert str(out_file) in out
+
+
+def test_simulate_json_summary_matches_the_file(capsys, tmp_path):
+    out_file = tmp_path / "run"
+    code, out, _ = run(
+        capsys,
+        "simulate",
+        "--controller",
+        "lqr",
+        "--x0",
+        "0.01",
+        "8",
+        "0",
+        "10",
+        "--duration",
+        "3",
+        "--rate",
+        "1000",
+        "--voltage-limit",
+        "6",
+        "--json",
+        "--out",
+        str(out_file),
+    )
+    assert code == 0
+    doc = json.loads(out)
+    data = np.load(doc["out"])
+    assert doc["out"].endswith(".npz")
+    X, Vm = data["X"], data["Vm"]
+    assert doc["x_max_mm"] == pytest.approx(1e3 * np.max(np.abs(X[:, 0])))
+    assert doc["alpha_max_deg"] == pytest.approx(np.degrees(np.max(np.abs(X[:, 1])))) and doc["alpha_max_deg"] > 8.0
+    assert doc["V_max_V"] == pytest.approx(np.max(np.abs(Vm))) and doc["V_max_V"] <= 6.0
+    assert 0 < doc["settling_time_s"] < 3.0
+    assert doc["left_track"] is False and doc["voltage_limit_V"] == 6.0
+
+
+def test_simulate_reports_a_departure_from_the_track(capsys):
+    # 25 deg is beyond what the LQR can catch within +-10 V and 0.4 m
+    argv = ["simulate", "--controller", "lqr", "--x0", "0", "25", "0", "0", "--duration", "3", "--json"]
+    code, out, _ = run(capsys, *argv)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["left_track"] is True
+    assert doc["settling_time_s"] is None
+
+
+@pytest.mark.parametrize(
+    "argv,words",
+    [
+        (["--rate", "300"], "multiple"),
+        (["--voltage-limit", "0"], "--voltage-limit"),
+        (["--duration", "-1"], "--duration"),
+        (["--R", "nan"], "R must be finite"),
+    ],
+)
+def test_simulate_bad_input_is_reported(capsys, argv, words):
+    code, _, err = run(capsys, "simulate", *argv)
+    assert code == 2 and words in err
+
+
+def test_bench_quick(capsys):
+    code, out, _ = run(capsys, "bench", "--quick", "--json")
+    assert code == 0
+    doc = json.loads(out)
+    us = doc["per_call_us"]
+    for name in ("lqr", "power_series", "power_series_state_q", "power_series_state_b", "sdre"):
+        assert us[name] > 0
+    assert doc["sdre_over_power_series"] == pytest.approx(us["sdre"] / us["power_series"])
+    assert doc["batch_traj_s_per_s"] > 0 and doc["n_traj"] == 500
+    for r in doc["ivp"].values():
+        assert r["traj_s_per_s"] > 0 and r["max_error"] >= 0
+    assert doc["speedup"] == pytest.approx(doc["batch_traj_s_per_s"] / doc["ivp"]["matched"]["traj_s_per_s"])
+    # the matched tolerance is at least as tight as the default one
+    assert doc["ivp"]["matched"]["rtol"] <= doc["ivp"]["default"]["rtol"]
+
+
+def test_bench_text(capsys):
+    code, out, _ = run(capsys, "bench", "--quick", "--calls", "200")
+    assert code == 0
+    for word in ("us/call", "SDRE costs", "trajectory-s per wall-s", "solve_ivp", "matched accuracy"):
+        assert word in out
