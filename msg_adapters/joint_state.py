@@ -70,7 +70,9 @@ def state_to_msg(X: np.ndarray, t: float, Fc: float = 0.0) -> JointState:
     msg = JointState()
     msg.header.stamp = sec_to_stamp(t)
     msg.name = list(JOINT_NAMES)
-    msg.position = [x, float(wrap_angle(a))]
+    if not -math.pi < a <= math.pi:  # leave angles in range untouched: the round trip is exact
+        a = float(wrap_angle(a))
+    msg.position = [x, a]
     msg.velocity = [xd, ad]
     msg.effort = [float(Fc), 0.0]
     return msg
