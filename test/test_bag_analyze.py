@@ -38,17 +38,19 @@ def test_window_metrics_by_hand():
     t = np.array([0.0, 1.0, 2.0, 4.0])
     X = np.array([[0.1, 0.0, -1, 2], [-0.3, 0.2, 0, 0], [0.2, 3 * np.pi / 2, 1, -4], [0, -0.1, 0, 0]])
     Vm = np.array([1.0, -2.0, 3.0, -4.0])
-    m = window_metrics(t, X, Vm)
+    m = window_metrics(t, X, Vm, track=0.3)
     assert m.samples == 4 and (m.t0, m.t1) == (0.0, 4.0)
     assert m.max["x"] == pytest.approx(0.3)
-    assert m.avg["x"] == pytest.approx(0.6 / 4)
+    # time averages, trapezoid rule: (0.2 + 0.25 + 0.2) / 4 s
+    assert m.avg["x"] == pytest.approx(0.65 / 4)
     # 3 pi / 2 is pi / 2 from upright the other way round
     assert m.max["alpha"] == pytest.approx(np.pi / 2)
-    assert m.avg["alpha"] == pytest.approx((0.2 + np.pi / 2 + 0.1) / 4)
-    assert m.max["alphadot"] == 4 and m.avg["xdot"] == pytest.approx(0.5)
-    assert m.Vmax == 4 and m.Vavg == pytest.approx(2.5)
+    assert m.avg["alpha"] == pytest.approx((0.3 + 3 * np.pi / 4) / 4)
+    assert m.max["alphadot"] == 4
     # held voltages: 1 V for 1 s, 2 V for 1 s, 3 V for 2 s; the last sample starts nothing
-    assert m.Vint == pytest.approx(1 + 2 + 6)
+    assert m.Vmax == 4 and m.Vint == pytest.approx(9.0) and m.Vavg == pytest.approx(9.0 / 4)
+    assert m.left_track  # |x| reached 0.3 m
+    assert not window_metrics(t, X, Vm).left_track
     with pytest.raises(ValueError, match="no state"):
         window_metrics(t[:0], X[:0], Vm[:0])
 
@@ -107,9 +109,10 @@ def test_analyze_run_uses_balance_phase_and_applied_voltage(tmp_path):
     rep = analyze_run(read_run(tmp_path / "b"))
     direct = window_metrics(t[500:1501], X[500:1501], Va[500:1501])
     m = rep.metrics
-    assert (m.samples, m.max, m.avg, m.Vmax, m.Vavg) == (
-        direct.samples, direct.max, direct.avg, direct.Vmax, direct.Vavg)
-    assert m.Vint == pytest.approx(direct.Vint, rel=1e-12)  # times differ by the ns rounding of stamps
+    assert (m.samples, m.max, m.Vmax) == (direct.samples, direct.max, direct.Vmax)
+    # time averages and integrals differ by the ns rounding of the stamps only
+    assert m.avg == pytest.approx(direct.avg, rel=1e-12)
+    assert (m.Vavg, m.Vint) == pytest.approx((direct.Vavg, direct.Vint), rel=1e-12)
     assert rep.window["label"] == "balance"
     d = rep.to_dict()
     assert d["metrics"]["t0"] == pytest.approx(1.0) and d["metrics"]["t1"] == pytest.approx(3.0)

@@ -1,14 +1,12 @@
 """Metrics of one recorded run over a window: Tables 3.1-3.4, swing-up, modes.
 
-Definitions (over the samples of the window, ``K`` states at times ``t_k``):
+Definitions: the metrics of the window are those of
+:func:`sip_control.metrics.response` (peaks, time averages, the integral of
+the held voltage), over the samples of the window, with ``Vm`` the voltage
+driving the plant from each state on (the applied voltage if recorded, else
+the commanded one, held until the next command) and ``alpha`` measured from
+upright;
 
-- ``|q|max = max_k |q_k|`` and ``|q|avg = mean_k |q_k|`` for each state
-  ``q`` of ``X = [x, alpha, xdot, alphadot]`` (Table 3.1);
-- ``Vmax = max_k |Vm_k|``, ``|Vm|avg = mean_k |Vm_k|`` and
-  ``int |Vm| dt = sum_k |Vm_k| (t_{k+1} - t_k)`` (Table 3.2), with ``Vm_k``
-  the voltage driving the plant from ``t_k`` on (the applied voltage if
-  recorded, else the commanded one, held until the next command): the
-  integral of the held voltage over the window;
 - swing-up: from the first entry into ``swing_up`` to the catch (the change
   to ``balance`` that follows it): time to catch, ``|x|max`` during the swing,
   and the pendulum energy (4.1) at the catch
@@ -96,16 +94,24 @@ def phases(modes: list[tuple[float, str]], t_end: float) -> list[Phase]:
 class WindowMetrics:
     """Tables 3.1-3.2 over a window (SI units: m, rad, m/s, rad/s, V, V s).
 
+    A view of :class:`sip_control.metrics.Response`, which computes them.
+
     Attributes
     ----------
     t0, t1 : float
-        The window (s, run time).
+        The window's first and last sample (s, run time).
     samples : int
         States in the window.
     max, avg : dict
-        ``|q|max`` and ``|q|avg`` for q in x, alpha, xdot, alphadot.
+        ``|q|max`` and time-averaged ``|q|avg`` for q in x, alpha, xdot,
+        alphadot; alpha measured from upright (wrapped to (-pi, pi]).
     Vmax, Vavg, Vint : float
-        ``max |Vm|`` (V), ``mean |Vm|`` (V), ``int |Vm| dt`` (V s).
+        ``max |Vm|`` (V), time-averaged ``|Vm|`` (V), ``int |Vm| dt`` (V s),
+        the voltage held from each sample to the next.
+    settling_time : float
+        Until ``|alpha| < 0.1 deg`` for good, from the window's start (s).
+    left_track : bool
+        Whether the cart reached the end of the track in the window.
     """
 
     t0: float
@@ -116,19 +122,23 @@ class WindowMetrics:
     Vmax: float
     Vavg: float
     Vint: float
+    settling_time: float
+    left_track: bool
 
 
-def window_metrics(t: np.ndarray, X: np.ndarray, Vm: np.ndarray) -> WindowMetrics:
-    """Tables 3.1-3.2 of the samples given (see the module docstring).
+def window_metrics(t: np.ndarray, X: np.ndarray, Vm: np.ndarray, track: float = math.inf) -> WindowMetrics:
+    """Tables 3.1-3.2 of the samples given, by :func:`sip_control.metrics.response`.
 
     Parameters
     ----------
     t : ndarray, shape (K,)
         Times (s), increasing.
     X : ndarray, shape (K, 4)
-        States (m, rad, m/s, rad/s).
+        States (m, rad, m/s, rad/s); the angle is wrapped before measuring.
     Vm : ndarray, shape (K,)
         Voltage from each sample on (V).
+    track : float
+        Half length of the track (m), for ``left_track``.
 
     Returns
     -------
@@ -139,24 +149,28 @@ def window_metrics(t: np.ndarray, X: np.ndarray, Vm: np.ndarray) -> WindowMetric
     ValueError
         No sample, or shapes that do not match.
     """
+    from sip_control.metrics import response
+
     t, X, Vm = np.asarray(t, float), np.asarray(X, float), np.asarray(Vm, float)
     K = t.shape[0]
     if K == 0:
         raise ValueError("the window holds no state sample")
     if X.shape != (K, 4) or Vm.shape != (K,):
         raise ValueError(f"shapes t {t.shape}, X {X.shape}, Vm {Vm.shape} do not match")
-    A = np.abs(X)
-    A[:, 1] = np.abs(wrap_angle(X[:, 1]))  # distance from upright
-    aV = np.abs(Vm)
+    Xw = X.copy()
+    Xw[:, 1] = wrap_angle(X[:, 1])  # distance from upright, whatever the turns
+    r = response(t, Xw, Vm, track=track)
     return WindowMetrics(
         t0=float(t[0]),
         t1=float(t[-1]),
         samples=K,
-        max={n: float(A[:, i].max()) for i, n in enumerate(STATE_NAMES)},
-        avg={n: float(A[:, i].mean()) for i, n in enumerate(STATE_NAMES)},
-        Vmax=float(aV.max()),
-        Vavg=float(aV.mean()),
-        Vint=float(np.sum(aV[:-1] * np.diff(t))),
+        max={n: float(getattr(r, f"{n}_max")) for n in STATE_NAMES},
+        avg={n: float(getattr(r, f"{n}_avg")) for n in STATE_NAMES},
+        Vmax=r.V_max,
+        Vavg=r.V_avg,
+        Vint=r.V_integral,
+        settling_time=r.settling_time,
+        left_track=r.left_track,
     )
 
 
@@ -341,6 +355,8 @@ class RunReport:
         lines += [
             f"{'|Vm|':10}{m.Vmax:>12.4g}{m.Vavg:>12.4g}  V",
             f"{'int|Vm|dt':10}{m.Vint:>12.4g}{'':>12}  V s",
+            f"settling time of alpha (0.1 deg): {m.settling_time:.3f} s"
+            + ("; the cart reached the end of the track" if m.left_track else ""),
             "",
         ]
         sw = self.swingup
@@ -367,7 +383,9 @@ class RunReport:
         return "\n".join(lines)
 
 
-def analyze_run(run: Any, window: str = "balance", p: PlantParams | None = None) -> RunReport:
+def analyze_run(
+    run: Any, window: str = "balance", p: PlantParams | None = None, track: float | None = None
+) -> RunReport:
     """Everything ``sip analyze`` reports about a :class:`msg_adapters.bag.Run`.
 
     Parameters
@@ -377,6 +395,8 @@ def analyze_run(run: Any, window: str = "balance", p: PlantParams | None = None)
         ``balance``, ``all`` or ``T0:T1`` (s from the first state).
     p : PlantParams, optional
         For the swing-up energy; default the config file's.
+    track : float, optional
+        Half length of the track (m); default the config file's.
 
     Raises
     ------
@@ -394,7 +414,11 @@ def analyze_run(run: Any, window: str = "balance", p: PlantParams | None = None)
     if not sel.any():
         raise ValueError(f"window {window!r} ({t0 - t[0]:.3f} s to {t1 - t[0]:.3f} s) holds no state")
     Vm = run.Vm()
-    metrics = window_metrics(t[sel], X[sel], Vm[sel])
+    if track is None:
+        from sip_plant.params import load_limits
+
+        track = load_limits().track
+    metrics = window_metrics(t[sel], X[sel], Vm[sel], track)
     faults = [{"t": f.t, "name": f.name, "message": f.message} for f in run.faults]
     for q in ph:
         if q.mode == FAULT and not any(abs(f["t"] - q.t0) < 0.1 for f in faults):
