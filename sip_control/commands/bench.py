@@ -58,15 +58,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
 
 
-def _time_calls(stab, states, n: int, repeats: int = 3) -> float:
-    """Best of ``repeats`` of the mean time per single-state call (s)."""
+def _time_calls(stab, states, n: int, chunks: int = 10) -> float:
+    """Mean time per single-state call (s), the best of ``chunks`` runs of ``n / chunks`` calls.
+
+    The minimum over short runs filters out the time lost to other processes
+    on a shared machine (the usual practice of :mod:`timeit`).
+    """
     m = len(states)
+    per = max(1, n // chunks)
     best = float("inf")
-    for _ in range(repeats):
+    for c in range(chunks):
         t0 = time.perf_counter()
-        for k in range(n):
+        for k in range(c * per, (c + 1) * per):
             stab(states[k % m])
-        best = min(best, (time.perf_counter() - t0) / n)
+        best = min(best, (time.perf_counter() - t0) / per)
     return best
 
 
@@ -122,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     # 1. per-call cost, one state at a time
     states = [X for X in _initial_states(64, args.seed + 1)]
     qd = " ".join(f"{v:g}" for v in np.diag(laws["lqr"].Q))
-    say(f"controller evaluation, one state (best of 3; Q = diag({qd}), R = {args.R:g}):")
+    say(f"controller evaluation, one state (best of 10 runs; Q = diag({qd}), R = {args.R:g}):")
     for name, stab in laws.items():
         n = max(10, args.calls // 40) if name.startswith("sdre") else args.calls
         us = 1e6 * _time_calls(stab, states, n)
@@ -179,7 +184,8 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         nfev = 0
         for i in range(M):
-            sol = solve_ivp(rhs, (0.0, T), X0[i], method="RK45", rtol=rtol, atol=1e-3 * rtol, t_eval=t_eval)
+            # timed without t_eval: the batch run does not record its samples either
+            sol = solve_ivp(rhs, (0.0, T), X0[i], method="RK45", rtol=rtol, atol=1e-3 * rtol)
             nfev += sol.nfev
         wall = time.perf_counter() - t0
         err = err_matched if label == "matched" else ivp_error(rtol)
