@@ -76,7 +76,7 @@ class SupervisorConfig:
 
     voltage_limit: float = 10.0
     soft_limit: float = 0.35
-    state_timeout: float = 0.05
+    state_timeout: float = 0.2
     catch_angle: float = 0.3
     catch_rate: float = 3.0
     release_angle: float = 0.6

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tempfile
 
 from sip_control.commands import launch
 
@@ -24,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="plant rates to measure (Hz, default 500 1000)")
     parser.add_argument("--params", help="ROS 2 params file (default: config/sip.yaml)")
     parser.add_argument("--method", help="stabilizer method (default lqr)")
-    parser.add_argument("--log-dir", help="write each node's output to <dir>/<rate>/<node>.log")
+    parser.add_argument("--log-dir", help="write each node's output to <dir>/<rate>/<node>.log "
+                        "(default: a new temporary directory)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
         o = launch.GraphOptions(
             params=args.params, clock="realtime", rate=rate, duration=args.duration,
             initial_state=[0.0, math.radians(10.0), 0.0, 0.0], record=False, method=args.method,
-            log_dir=f"{args.log_dir}/{rate:g}" if args.log_dir else None,
+            log_dir=f"{args.log_dir}/{rate:g}" if args.log_dir else tempfile.mkdtemp(prefix="sip_bench_loop_"),
         )
         try:
             st, _, stats = launch.run_graph(o, wall_limit=args.duration + 60.0)
