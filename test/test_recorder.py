@@ -156,6 +156,19 @@ def test_sigkill_loses_at_most_one_flush_period(ros_env, tmp_path, storage):
     # arrived in the last flush period (at most rate * flush_period messages)
     assert n >= flushed[-1]
     assert n - flushed[-1] <= rate * flush * 1.5
+    if storage == "mcap":  # the independent reader's record stream agrees, up to the cut
+        from mcap.exceptions import EndOfFile
+        from mcap.records import Message
+        from mcap.stream_reader import StreamReader
+
+        seen = 0
+        with open(next(out.glob("*.mcap")), "rb") as f:
+            try:
+                for rec in StreamReader(f, emit_chunks=False).records:
+                    seen += isinstance(rec, Message)
+            except EndOfFile:
+                pass
+        assert seen == n
     print(f"SIGKILL {storage}: {n} recovered, {flushed[-1]} flushed at the last flush, "
           f">= 1000 published before the kill (last progress line {published})")
 
