@@ -180,3 +180,19 @@ def test_bench_text(capsys):
     assert code == 0
     for word in ("us/call", "SDRE costs", "trajectory-s per wall-s", "solve_ivp", "matched accuracy"):
         assert word in out
+
+
+def test_command_line_lists_every_method():
+    from sip_control.commands._stabilizer_args import METHOD_NAMES
+    from sip_control.stabilizers import METHODS
+
+    assert METHOD_NAMES == METHODS  # kept apart so that `sip --help` needs no numpy
+
+
+@pytest.mark.parametrize("method", ["power_series_state_q", "power_series_state_b", "sdre"])
+def test_simulate_every_method(capsys, method):
+    argv = ["simulate", "--controller", method, "--duration", "3", "--json", "--Q2", "5", "2", "1", "1"]
+    code, out, _ = run(capsys, *argv)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["method"] == method and doc["settling_time_s"] < 3.0
