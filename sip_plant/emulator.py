@@ -146,8 +146,14 @@ class Device:
         :class:`sip_plant.protocol.Status` bits of the last sample.
     session : bool
         A HELLO has opened a session.
-    history : deque of (t, voltage, status)
-        The last samples, for tests and logs.
+    hold : bool
+        The cart and pendulum are held still by hand: the plant does not
+        move (set it, then clear it to let go).
+    history : deque of (t, voltage, status, x, alpha, t_command)
+        One entry per state period, the last 50,000 (100 s at 500 Hz), for
+        tests and logs: clock at the start of the period (s), voltage
+        applied over it (V), status bits, true cart position (m) and angle
+        (rad, wrapped) at its start, clock of the last valid command (s).
     """
 
     def __init__(
@@ -185,6 +191,7 @@ class Device:
         self._stuck_counts: dict[str, int] = {}
         self._t_plant = now
         self.session = False
+        self.hold = False
         self._last_cmd = now
         self._cmd_voltage = 0.0
         self._cmd_enable = False
@@ -330,17 +337,27 @@ class Device:
         -------
         list of bytes
             One STATE frame if at least one period elapsed and a session is
-            open (none when dropped or silent), else nothing.
+            open (none when dropped or silent), else nothing. After a late
+            wake-up (several periods elapsed) only the last sample is sent.
         """
         n = int((now - self._t_plant) / self.period)
         if n <= 0:
             return []
+        # Each elapsed period is integrated with the voltage decided at its
+        # start, at its own time: a late wake-up of the emulator delays the
+        # frames, not the physics or the watchdog.
+        m = min(n, _MAX_CATCH_UP)
+        t = self._t_plant + (n - m) * self.period
+        for _ in range(m):
+            self._apply(t)
+            X = self.plant.X
+            self.history.append((t, self.voltage, self.status, float(X[0]),
+                                 (float(X[1]) + math.pi) % (2 * math.pi) - math.pi, self._last_cmd))
+            if not self.hold:
+                self.plant.advance(self.voltage, self._steps)
+            t += self.period
         self._t_plant += n * self.period
-        for _ in range(min(n, _MAX_CATCH_UP)):
-            self._apply(now)
-            self.plant.advance(self.voltage, self._steps)
-        self._apply(now)
-        self.history.append((now, self.voltage, self.status))
+        self._apply(self._t_plant)
         if not self.session or self.faults.silent:
             return []
         if self.faults.drop and self._rng.random() < self.faults.drop:

@@ -233,7 +233,7 @@ def _values(status) -> dict[str, str]:
 def _bridge(env, port: str, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "sip_plant.nodes.plant_bridge", "--ros-args", "-p", f"port:={port}",
-         "-p", "reconnect_period:=0.3", *extra],
+         "-p", "reconnect_period:=0.3", "-p", "start_subscribers:=1", *extra],
         cwd=REPO, env={**env, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
 
@@ -281,7 +281,7 @@ def test_bridge_node_against_the_emulator(ros_env, tmp_path):
         probe.spin(0.4)
         dev = emu.device
         t_last = dev._last_cmd
-        off = [t for t, v, _ in list(dev.history) if t > t_last and v == 0.0]
+        off = [h[0] for h in list(dev.history) if h[0] > t_last and h[1] == 0.0]
         assert off and off[0] - t_last <= 0.100 + 0.005
         assert emu.snapshot()["stats"]["commands"] == n_cmd
         assert emu.snapshot()["stats"]["rejected"] == 0

@@ -225,8 +225,12 @@ def test_pty_handshake_and_state_rate(emulator, tmp_path):
         msgs = _read_for(port, dec, 1.0)
     assert isinstance(msgs[0], pr.HelloAck)
     states = [m for m in msgs[1:] if isinstance(m, pr.State)]
-    # 500 Hz in real time, give or take a loaded machine
-    assert 400 <= len(states) <= 510
+    # 500 Hz in real time: the device clock advances in whole periods; a
+    # late emulator (a loaded machine) sends one frame for the periods missed
+    assert 250 <= len(states) <= 510
+    dt = np.diff([s.time_us for s in states])
+    assert np.all(dt % 2000 == 0) and np.all(dt > 0)
+    assert np.count_nonzero(dt == 2000) > 0.5 * len(dt)
     assert dec.stats.bad == 0
     assert all(pr.seq_gap(a.seq, b.seq) == 0 for a, b in zip(states, states[1:], strict=False))
 
@@ -239,7 +243,7 @@ def test_pty_watchdog_stops_the_motor_when_commands_stop(emulator):
         assert emulator.snapshot()["voltage"] == 2.5
         t_stop = time.monotonic()
         _read_for(port, dec, 0.3)
-    off = [t for t, v, st in list(emulator.device.history) if t > t_stop and v == 0.0]
+    off = [h[0] for h in list(emulator.device.history) if h[0] > t_stop and h[1] == 0.0]
     assert off, "the motor was never cut"
     assert off[0] - t_stop <= 0.100 + 0.010
     assert emulator.snapshot()["status"] & pr.Status.WATCHDOG

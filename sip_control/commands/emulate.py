@@ -16,6 +16,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port-link", metavar="PATH", help="also make a symbolic link to the pty at PATH")
     p.add_argument("--alpha0", type=float, default=180.0, help="initial pendulum angle (deg, 0 upright; 180)")
     p.add_argument("--x0", type=float, default=0.0, help="initial cart position (m)")
+    p.add_argument("--hold", type=float, default=0.0, metavar="S",
+                   help="hold cart and pendulum still for S seconds after the first HELLO, then let go "
+                        "(SIGUSR2 lets go at once)")
+    p.add_argument("--record", metavar="FILE.npz",
+                   help="at exit, write the last 100 s of samples: t, voltage, status, x, alpha, t_command")
     p.add_argument("--config", metavar="FILE", help="params file (default: config/sip.yaml)")
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until Ctrl-C)")
     p.add_argument("--log-period", type=float, default=1.0, help="seconds between log lines (0: none)")
@@ -64,8 +69,15 @@ def run(args: argparse.Namespace) -> int:
         faults.silent = not faults.silent
         print(f"emulator: silent={faults.silent}", flush=True)
 
+    def let_go(*_: object) -> None:
+        emu.device.hold = False
+        print("emulator: let go", flush=True)
+
     signal.signal(signal.SIGUSR1, toggle_silent)
+    signal.signal(signal.SIGUSR2, let_go)
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    emu.device.hold = args.hold > 0
+    t_hello = None
     emu.start()
     print(f"emulator: port {emu.port}" + (f" (link {args.port_link})" if args.port_link else ""), flush=True)
     t0 = time.monotonic()
@@ -75,6 +87,12 @@ def run(args: argparse.Namespace) -> int:
             t = time.monotonic() - t0
             if args.duration and t >= args.duration:
                 break
+            if emu.device.hold:
+                if t_hello is None and emu.device.session:
+                    t_hello = t
+                if t_hello is not None and t - t_hello >= args.hold:
+                    emu.device.hold = False
+                    print("emulator: let go", flush=True)
             if args.silent_after and t >= args.silent_after and not faults.silent:
                 faults.silent = True
                 print("emulator: silent", flush=True)
@@ -90,4 +108,15 @@ def run(args: argparse.Namespace) -> int:
     finally:
         emu.stop()
     print("emulator: " + _line(time.monotonic() - t0, emu.snapshot()), flush=True)
+    if args.record:
+        import numpy as np
+
+        h = np.array(list(emu.device.history), dtype=float).reshape(-1, 6)
+        try:
+            np.savez(args.record, t=h[:, 0], voltage=h[:, 1], status=h[:, 2].astype(int), x=h[:, 3],
+                     alpha=h[:, 4], t_command=h[:, 5])
+        except OSError as e:
+            print(f"sip emulate: cannot write {args.record}: {e}", file=sys.stderr)
+            return 1
+        print(f"emulator: wrote {len(h)} samples to {args.record}", flush=True)
     return 0

@@ -23,8 +23,14 @@ CDC and pseudo-terminals), ``rate`` (Hz, 500: the state rate requested),
 ``watchdog_ms`` (100: the device watchdog requested), ``cart_resolution``
 (m/count, 2.275e-5), ``pendulum_resolution`` (rad/count, 2 pi/4096),
 ``velocity_cutoff`` (Hz, 30: cut-off of the filtered differentiation),
-``state_timeout`` (s, 0.1: host watchdog), ``reconnect_period`` (s, 1.0).
-Plus the shared ``model.*`` and ``limits.*``.
+``state_timeout`` (s, 0.1: host watchdog), ``reconnect_period`` (s, 1.0),
+and, as ``plant_sim``, ``start_subscribers`` (2), ``start_topics`` and
+``start_settle`` (s, 0.5): the first state is published once that many
+subscribers of ``/sip/joint_states`` and a publisher of ``/sip/voltage``
+(and the subscribers of each ``"topic=N"``) are in the graph, plus the
+settle time (0 and no topics: at once). The device is opened and streams
+meanwhile; its states are not published. Plus the shared ``model.*`` and
+``limits.*``.
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ import time
 
 import serial
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -48,6 +54,7 @@ from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
 from sip_plant.link import CART_RESOLUTION, PENDULUM_RESOLUTION, HostLink, Sample
 from sip_plant.model import motor_force
+from sip_plant.nodes.plant_sim import _parse_topics
 from sip_plant.nodes.ros_params import declare_model
 from sip_plant.nodes.spin import spin_node
 
@@ -81,6 +88,13 @@ class PlantBridgeNode(Node):
             state_timeout=param("state_timeout", 0.1, "host watchdog: no state for this long (s)"),
         )
         self.reconnect_period = param("reconnect_period", 1.0, "seconds between attempts to open the port")
+        self.start_subs = self.declare_parameter("start_subscribers", 2, d(
+            description="subscribers of /sip/joint_states to wait for before the first state",
+            integer_range=[IntegerRange(from_value=0, to_value=100, step=1)], read_only=True)).value
+        self.start_topics = _parse_topics(param("start_topics", [""], '"topic=N": wait for N subscribers of each'))
+        self.start_settle = param("start_settle", 0.5, "wall seconds to wait after they are matched")
+        self.started = self.start_subs == 0 and not self.start_topics
+        self._settle_since: float | None = None
         if not self.port_path:
             raise ValueError("parameter 'port' (the serial device) is required")
         self.lock = threading.Lock()
@@ -168,8 +182,9 @@ class PlantBridgeNode(Node):
                 continue
             with self.lock:
                 samples = self.link.receive(data, time.monotonic())
-            for sample in samples:
-                self.publish_sample(sample)
+            if self.started:
+                for sample in samples:
+                    self.publish_sample(sample)
 
     def publish_sample(self, sample: Sample) -> None:
         t = stamp_to_sec(self.get_clock().now().to_msg())
@@ -193,7 +208,25 @@ class PlantBridgeNode(Node):
         if self.disturbances == 1:
             self.get_logger().warning("/sip/disturbance is ignored: a real cart is disturbed by hand")
 
+    def wait_for_graph(self) -> None:
+        """Start publishing once the graph is connected (as plant_sim)."""
+        now = time.monotonic()
+        ready = (self.start_subs == 0 or (
+            self.count_subscribers("/sip/joint_states") >= self.start_subs
+            and self.count_publishers("/sip/voltage") >= 1)) and all(
+            self.count_subscribers(t) >= n for t, n in self.start_topics.items())
+        if not ready:
+            self._settle_since = None
+            return
+        if self._settle_since is None:
+            self._settle_since = now
+        if now - self._settle_since >= self.start_settle:
+            self.started = True
+            self.get_logger().info("graph connected: publishing states")
+
     def housekeeping(self) -> None:
+        if not self.started:
+            self.wait_for_graph()
         if self.serial is None:
             if time.monotonic() - self._last_open >= self.reconnect_period:
                 self.open_port()
@@ -213,6 +246,8 @@ class PlantBridgeNode(Node):
             values = self.link.figures(now)
         if self.serial is None and self.port_error:
             level, text = "error", self.port_error
+        elif not self.started and level != "error":
+            level, text = "warn", "waiting for the graph before publishing states"
         values.update(port=self.port_path, port_failures=self.port_failures, write_failures=self.write_failures,
                       bad_commands=self.bad_commands, published=self.published, disturbances_ignored=self.disturbances)
         hw = str(values.get("device_id", self.port_path))

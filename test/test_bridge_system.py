@@ -1,0 +1,188 @@
+"""The whole system on the hardware path: stabilizer and supervisor, plant_bridge, pty, emulator.
+
+Every part is a process of its own: ``sip emulate`` (which records its true
+state and motor voltage to a file at exit), ``plant_bridge``, ``stabilizer``,
+``supervisor``. The emulator holds the pendulum still (as a hand would) until
+the supervisor is balancing, then lets go (SIGUSR2).
+
+The loop runs at 250 Hz, and the supervisor's stale-state timeout (and the
+bridge's) is 0.25 s instead of 0.05 s (0.1 s): the emulator is a Python
+process sharing a loaded two-core machine with the nodes, and its state
+frames then come with gaps longer than a real board's.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+PARAMS = str(REPO / "config" / "sip.yaml")
+RATE = 250.0  # Hz: four Python processes at 500 Hz overload a shared two-core machine
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def _node(env, module: str, *params: str) -> subprocess.Popen:
+    argv = [sys.executable, "-m", module, "--ros-args", "--params-file", PARAMS]
+    for p in params:
+        argv += ["-p", p]
+    return subprocess.Popen(argv, cwd=REPO, env={**env, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+class ModeWatch:
+    """Watches /sip/mode and the bridge's diagnostics from this process."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import String
+
+        from msg_adapters.qos import DIAGNOSTICS_QOS, LATCHED_QOS
+
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("system_watch", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.modes: list[str] = []
+        self.bridge: list[object] = []
+        self.node.create_subscription(String, "/sip/mode", lambda m: self.modes.append(m.data), LATCHED_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, DIAGNOSTICS_QOS)
+
+    def _diag(self, msg):
+        self.bridge += [s for s in msg.status if s.name == "sip/plant_bridge"]
+
+    def wait_for(self, cond, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.ex.spin_once(timeout_sec=0.02)
+        return cond()
+
+    def spin(self, seconds: float) -> None:
+        self.wait_for(lambda: False, seconds)
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.ctx.try_shutdown()
+
+
+def _start(ros_env, tmp_path, alpha0_deg: float = 3.0):
+    link = str(tmp_path / "board")
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "sip_control.cli", "emulate", "--port-link", link, "--alpha0", str(alpha0_deg),
+         "--hold", "1000", "--record", str(tmp_path / "emulator.npz"), "--log-period", "0"],
+        cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True,
+    )
+    line = emu.stdout.readline()
+    assert line.startswith("emulator: port"), line
+    procs = {
+        "plant_bridge": _node(ros_env, "sip_plant.nodes.plant_bridge", f"port:={link}", f"rate:={RATE}",
+                              "state_timeout:=0.25"),
+        "stabilizer": _node(ros_env, "sip_control.nodes.stabilizer"),
+        "supervisor": _node(ros_env, "sip_control.nodes.supervisor", "autostart:=true", "swing_up:=false",
+                            "state_timeout:=0.25"),
+    }
+    return emu, procs
+
+
+def _stop_all(procs, emu, tmp_path) -> tuple[dict[str, str], dict]:
+    out = {}
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for name, p in procs.items():
+        try:
+            out[name] = p.communicate(timeout=15)[0]
+        except subprocess.TimeoutExpired:
+            p.kill()
+            out[name] = p.communicate()[0]
+    emu.send_signal(signal.SIGINT)
+    try:
+        out["emulator"] = emu.communicate(timeout=15)[0]
+    except subprocess.TimeoutExpired:
+        emu.kill()
+        out["emulator"] = emu.communicate()[0]
+    for name, text in out.items():
+        print(f"---- {name}\n{text}")  # shown by pytest when the test fails
+    rec = tmp_path / "emulator.npz"
+    return out, (dict(np.load(rec)) if rec.exists() else {})
+
+
+def _balance(emu, watch, seconds: float = 4.0) -> float:
+    """Wait for balance, let go, balance for a while; return the clock of the letting go."""
+    assert watch.wait_for(lambda: watch.modes and watch.modes[-1] == "balance", 60), f"modes: {watch.modes}"
+    emu.send_signal(signal.SIGUSR2)
+    t_go = time.monotonic()
+    watch.spin(seconds)
+    return t_go
+
+
+def test_balances_through_the_bridge_and_the_motor_stops_when_the_supervisor_dies(ros_env, tmp_path):
+    emu, procs = _start(ros_env, tmp_path)
+    watch = ModeWatch()
+    try:
+        t_go = _balance(emu, watch)
+        assert watch.modes[-1] == "balance", watch.modes
+        # the supervisor dies: no more commands; the device watchdog must cut the motor
+        t_kill = time.monotonic()
+        procs["supervisor"].kill()
+        procs["supervisor"].wait(timeout=10)
+        watch.spin(0.5)
+    finally:
+        watch.close()
+        logs, rec = _stop_all(procs, emu, tmp_path)
+    assert rec, "the emulator wrote no record"
+    t, V, alpha, x, t_cmd = rec["t"], rec["voltage"], rec["alpha"], rec["x"], rec["t_command"]
+    # balanced from 3 degrees: the last 2 s before the kill within 1 degree, the cart on the track
+    bal = (t > t_go + 2.0) & (t < t_kill)
+    assert bal.sum() > 0.8 * 2.0 * RATE
+    assert np.max(np.abs(alpha[bal])) < math.radians(1.0), np.degrees(alpha[bal]).max()
+    assert np.max(np.abs(x[t > t_go])) < 0.3
+    assert np.count_nonzero(V[bal]) > 0.9 * bal.sum()  # commanded all along
+    # after the kill: voltage 0 within the watchdog time of the last command
+    after = t > t_kill
+    t_last = t_cmd[after].max()
+    off = t[after & (t > t_last) & (V == 0.0)]
+    assert off.size, "motor still driven after the supervisor died"
+    assert off[0] - t_last <= 0.100 + 0.005
+    assert np.all(V[t > t_last + 0.105] == 0.0)
+    for name in ("plant_bridge", "stabilizer", "emulator"):
+        assert "Traceback" not in logs[name], logs[name]
+
+
+def test_supervisor_faults_when_the_device_goes_silent(ros_env, tmp_path):
+    emu, procs = _start(ros_env, tmp_path)
+    watch = ModeWatch()
+    try:
+        _balance(emu, watch, 2.0)
+        assert watch.modes[-1] == "balance", watch.modes
+        n = len(watch.bridge)
+        emu.send_signal(signal.SIGUSR1)  # the board stops sending
+        t_silent = time.monotonic()
+        assert watch.wait_for(lambda: watch.modes[-1] == "fault", 5), watch.modes
+        assert watch.wait_for(lambda: any(s.level == bytes([2]) and "no state" in s.message
+                                          for s in watch.bridge[n:]), 5)
+        watch.spin(0.3)
+    finally:
+        watch.close()
+        logs, rec = _stop_all(procs, emu, tmp_path)
+    # nothing commands the motor any more: it is off
+    t, V = rec["t"], rec["voltage"]
+    assert np.all(V[t > t_silent + 0.5] == 0.0)
+    assert "stale state" in logs["supervisor"]
+    for name, text in logs.items():
+        assert "Traceback" not in text, f"{name}: {text}"
