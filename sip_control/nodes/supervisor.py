@@ -32,7 +32,9 @@ If the active controller does not answer a state within
 ``controller_timeout`` (wall seconds), the supervisor faults and answers
 0 V. A timer (wall clock, 100 Hz) also checks for a stale state
 (``state_timeout``, on the node's clock, so never in lockstep while the
-plant waits).
+plant waits). When the simulated plant reports on ``/diagnostics`` that its
+run is over (status ``sip/plant_sim``, message ``finished``), the supervisor
+goes to ``idle`` instead of faulting on the silence that follows.
 
 Parameters: the thresholds of :class:`~sip_control.supervisor.SupervisorConfig`
 (``voltage_limit`` defaults to ``limits.voltage``, ``soft_limit`` to
@@ -66,6 +68,9 @@ from sip_plant.nodes.spin import spin_node
 __all__ = ["SupervisorNode", "main"]
 
 CONTROLLERS = ("swingup", "stabilizer")
+#: The plant's diagnostic status, and its message at the end of a run of set duration.
+PLANT_STATUS = "sip/plant_sim"
+PLANT_FINISHED = "finished"
 
 _DESCRIPTIONS = {
     "voltage_limit": "clamp of the forwarded voltage (V)",
@@ -109,6 +114,7 @@ class SupervisorNode(Node):
         self.pub_mode = self.create_publisher(String, "/sip/mode", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
         self.create_subscription(JointState, "/sip/joint_states", self.on_state, CONTROL_QOS)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, DIAGNOSTICS_QOS)
         for c in CONTROLLERS:
             self.create_subscription(Float64, f"/sip/{c}/voltage", lambda m, c=c: self.on_voltage(c, m),
                                      CONTROL_QOS)
@@ -138,6 +144,15 @@ class SupervisorNode(Node):
             self.pending_since = time.monotonic()
         self.pending = True
         self.try_answer()
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """The simulated plant reports the end of its run: stop (idle) rather than fault on silence."""
+        for s in msg.status:
+            if s.name == PLANT_STATUS and s.message == PLANT_FINISHED and self.sup.mode != FAULT:
+                ok, text = self.sup.stop()
+                if ok and text == "stopped":
+                    self.get_logger().info("the plant finished its run: idle")
+                    self.publish_mode()
 
     def on_voltage(self, name: str, msg: Float64) -> None:
         self.count[name] += 1

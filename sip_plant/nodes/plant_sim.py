@@ -36,9 +36,12 @@ Clocks
 ------
 Real time: a wall-clock timer at ``rate``; at each tick the plant integrates
 one sample period with the last command received (held) and publishes the
-new state, stamped with the wall clock. A tick with no command since the
-previous tick is a *stale step*; the latency is the wall time from
-publishing a state to the next command.
+new state, stamped with the wall clock. Plant time keeps up with wall time:
+a late tick integrates every period due, all with the held command, and
+publishes the state once (``missed_samples`` counts the periods that had no
+sample of their own). A step with no command since the previous tick is a
+*stale step*; the latency is the wall time from publishing a state to the
+next command.
 
 Lockstep: the plant publishes ``/clock`` = t_k and state k (stamp
 ``t_k = k / rate``), then waits for the answer. Matching rule: the
@@ -156,6 +159,8 @@ class PlantSimNode(Node):
         self.stale = 0
         self.hits = 0
         self.disturbances = 0
+        self.missed = 0            # real time: periods integrated late, without a sample of their own
+        self._t0 = 0.0
         self.pending = None        # disturbance state increment for the next step
         self.t_pub = 0.0           # wall time of the last state's publication (perf_counter)
         self.answered = True
@@ -196,16 +201,17 @@ class PlantSimNode(Node):
         self.pub_state.publish(state_to_msg(X, t, Fc))
         self.n_published += 1
 
-    def step(self) -> None:
-        """Integrate one sample period with the held command, then publish the new state."""
+    def step(self, periods: int = 1) -> None:
+        """Integrate ``periods`` sample periods with the held command, then publish the new state."""
         self.pub_applied.publish(float_to_msg(self.plant.saturate(self.u)))
         was = bool(self.plant.at_stop)
-        self.plant.advance(self.u, self.n_steps, self.pending)
-        self.pending = None
+        for _ in range(periods):
+            self.plant.advance(self.u, self.n_steps, self.pending)
+            self.pending = None
         if bool(self.plant.at_stop) and not was:
             self.hits += 1
             self.get_logger().warning(f"end stop hit at x = {self.plant.X[0]:.4f} m")
-        self.k += 1
+        self.k += periods
         self.publish_state()
 
     def on_voltage(self, msg: Float64) -> None:
@@ -246,17 +252,27 @@ class PlantSimNode(Node):
 
     # -- real time --------------------------------------------------------------
     def realtime_tick(self) -> None:
+        """One wall-clock tick: integrate every period due since the start (plant time tracks wall time).
+
+        A late tick (the process was not scheduled in time) integrates the
+        missed periods too, with the held command; they count as stale steps.
+        """
         if self.done:
             return
-        if self.commands:
-            self.fresh_log.append(self.fresh)
-            if not self.fresh:
-                self.stale += 1
-        self.fresh = False
         if self.K is not None and self.k >= self.K:
             self.finish()
             return
-        self.step()
+        due = int((time.monotonic() - self._t0) / self.period) - self.k
+        periods = max(1, due)
+        if self.K is not None:
+            periods = min(periods, self.K - self.k)
+        if self.commands:
+            self.fresh_log.append(self.fresh)
+            self.fresh_log.extend([False] * (periods - 1))
+            self.stale += (not self.fresh) + periods - 1
+        self.missed += periods - 1
+        self.fresh = False
+        self.step(periods)
 
     # -- lockstep ---------------------------------------------------------------
     def watch(self) -> None:
@@ -279,6 +295,7 @@ class PlantSimNode(Node):
                 self._wait_since = now
                 self.publish_state()
                 if self.mode == "realtime":
+                    self._t0 = time.monotonic()
                     self.create_timer(self.period, self.realtime_tick)
                 self.get_logger().info("graph connected, first state published")
             return
@@ -301,12 +318,13 @@ class PlantSimNode(Node):
     def summary(self) -> dict:
         s = loop_summary(self.latencies, self.fresh_log, self.rate)
         s.update(clock=self.mode, published=self.n_published, commands=self.commands, dropped=self.dropped,
-                 late=self.late, end_stop_hits=self.hits, disturbances=self.disturbances, t=self.t_k())
+                 late=self.late, missed_samples=self.missed, end_stop_hits=self.hits,
+                 disturbances=self.disturbances, t=self.t_k())
         return s
 
     def publish_diagnostics(self) -> None:
         level = WARN if (self.plant.at_stop or self.stale or self.dropped) else OK
-        msg = "at end stop" if self.plant.at_stop else ("running" if not self.done else "finished")
+        msg = "finished" if self.done else ("at end stop" if self.plant.at_stop else "running")
         values = {k: v for k, v in self.summary().items() if not isinstance(v, float) or math.isfinite(v)}
         values["at_stop"] = bool(self.plant.at_stop)
         self.pub_diag.publish(diagnostic_array(self.t_k(), "sip/plant_sim", level, msg, values))
