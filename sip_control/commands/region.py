@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 
 HELP = "stability-region maps over two or three initial states, or the first failing initial angle"
 
@@ -53,6 +54,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="region", help="output prefix: OUT.npz, OUT.json and OUT.png")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument(
+        "--peer",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also integrate N of the map's trajectories one at a time with solve_ivp (RK45, rtol 1e-6) "
+        "and print both throughputs",
+    )
 
 
 def _pairs(items: list[str], what: str) -> dict[str, str]:
@@ -127,9 +136,20 @@ def run(args: argparse.Namespace) -> int:
     maps = {}
     for m, ctl in controllers.items():
         prog = None if args.quiet else Progress(sys.stderr, m)
+        t0 = time.perf_counter()
         ok, _ = simulate_region(ctl, X0, p, criterion, limits, args.dt, control_period, progress=prog)
+        wall = time.perf_counter() - t0
         maps[m] = ok.reshape([len(v) for v in values])
         result.setdefault("stabilized_fraction", {})[m] = float(ok.mean())
+        result.setdefault("throughput", {})[m] = {
+            "states": len(X0),
+            "wall_s": wall,
+            "traj_s_per_s": len(X0) * criterion.horizon / wall,
+        }
+        if args.peer > 0:
+            result["throughput"][m]["solve_ivp_traj_s_per_s"] = _solve_ivp_rate(
+                ctl, X0, p, limits, criterion.horizon, args.peer
+            )
     result["axes"] = {n: [float(values[i][0]), float(values[i][-1]), len(values[i]), AXES[n][2]]
                       for i, n in enumerate(names)}
     np.savez(f"{args.out}.npz", **{f"axis_{n}": values[i] for i, n in enumerate(names)}, **maps)
@@ -142,9 +162,30 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result, indent=2))
     else:
         for m, fr in result["stabilized_fraction"].items():
-            print(f"{m:>22}: {100 * fr:.1f}% of the grid stabilized")
+            th = result["throughput"][m]
+            print(f"{m:>22}: {100 * fr:.1f}% of the grid stabilized; {th['states']} states x "
+                  f"{criterion.horizon:g} s in {th['wall_s']:.1f} s = {th['traj_s_per_s']:.0f} trajectory-s per s")
+            if "solve_ivp_traj_s_per_s" in th:
+                r = th["solve_ivp_traj_s_per_s"]
+                print(f"{'':>22}  solve_ivp (RK45, rtol 1e-6, one at a time): {r:.1f} trajectory-s per s; "
+                      f"batch / solve_ivp = {th['traj_s_per_s'] / r:.0f}x")
         print(f"wrote {args.out}.npz, {args.out}.json" + (f", {args.out}.png" if len(names) == 2 else ""))
     return 0
+
+
+def _solve_ivp_rate(ctl, X0, p, limits, horizon: float, n: int) -> float:
+    """Trajectory-seconds per wall-second of solve_ivp on n of the map's initial states."""
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from sip_control.commands.bench import _ivp_rhs
+
+    rhs = _ivp_rhs(ctl, p, limits.voltage)
+    idx = np.random.default_rng(0).choice(len(X0), size=min(n, len(X0)), replace=False)
+    t0 = time.perf_counter()
+    for i in idx:
+        solve_ivp(rhs, (0.0, horizon), X0[i], method="RK45", rtol=1e-6, atol=1e-9)
+    return len(idx) * horizon / (time.perf_counter() - t0)
 
 
 def plot_overlay(maps: dict, names: list[str], values: list, path: str, title: str) -> None:
