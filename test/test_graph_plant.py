@@ -1,0 +1,129 @@
+"""plant_sim alone: end stops in /diagnostics, broken commands, lockstep answers, disturbance pulse, hold."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from graph_run import REPO
+from rclpy.executors import SingleThreadedExecutor
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from msg_adapters.diagnostics import status_values
+from msg_adapters.joint_state import msg_to_state
+from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
+from sip_plant.integrate import Plant
+from sip_plant.params import load_limits, load_params
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def _plant(env, *params: str) -> subprocess.Popen:
+    argv = [sys.executable, "-m", "sip_plant.nodes.plant_sim", "--ros-args", "--params-file",
+            str(REPO / "config" / "sip.yaml")]
+    for p in params:
+        argv += ["-p", p]
+    return subprocess.Popen(argv, cwd=REPO, env={**env, "PYTHONPATH": str(REPO)},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+class Probe:
+    def __init__(self) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("plant_probe", context=self.ctx)
+        self.exe = SingleThreadedExecutor(context=self.ctx)
+        self.exe.add_node(self.node)
+        self.states: list[tuple[float, np.ndarray]] = []
+        self.clock: list[float] = []
+        self.diag: dict[str, str] = {}
+        n = self.node
+        n.create_subscription(JointState, "/sip/joint_states", lambda m: self.states.append(msg_to_state(m)),
+                              CONTROL_QOS)
+        n.create_subscription(Clock, "/clock", lambda m: self.clock.append(m.clock.sec + 1e-9 * m.clock.nanosec),
+                              CONTROL_QOS)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
+        self.pub_u = n.create_publisher(Float64, "/sip/voltage", CONTROL_QOS)
+        self.pub_d = n.create_publisher(Float64, "/sip/disturbance", CONTROL_QOS)
+
+    def _on_diag(self, msg) -> None:
+        v = status_values(msg, "sip/plant_sim")
+        if v is not None:
+            self.diag = v
+
+    def wait(self, cond, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not cond():
+            self.exe.spin_once(timeout_sec=0.02)
+        return bool(cond())
+
+    def close(self) -> None:
+        self.exe.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=20) == 0, proc.stderr.read()[-2000:]
+
+
+def test_end_stop_disturbance_and_broken_commands(ros_env, tmp_path):
+    stats = tmp_path / "stats.json"
+    # cart heading for the end of the track at 1 m/s, no controller: it hits the stop
+    proc = _plant(ros_env, "initial_state:=[0.38,0.0,1.0,0.0]", "start_subscribers:=1",
+                  f"stats_file:={stats}")
+    probe = Probe()
+    try:
+        assert probe.wait(lambda: int(probe.diag.get("end_stop_hits", 0)) >= 1, 60.0), probe.diag
+        assert max(X[0] for _, X in probe.states) == pytest.approx(0.4)
+        for _ in range(5):
+            probe.pub_u.publish(Float64(data=math.nan))
+        assert probe.wait(lambda: int(probe.diag.get("dropped", 0)) >= 5, 5.0), probe.diag
+    finally:
+        probe.close()
+        _stop(proc)
+    s = json.loads(stats.read_text())
+    assert s["end_stop_hits"] >= 1 and s["dropped"] == 5 and s["commands"] == 0
+
+
+def test_lockstep_waits_for_each_answer_then_holds_on_timeout(ros_env):
+    proc = _plant(ros_env, "clock:=lockstep", "start_subscribers:=1", "start_settle:=0.2",
+                  "lockstep_timeout:=1.0", "initial_state:=[0.0,0.1,0.0,0.0]")
+    probe = Probe()
+    try:
+        assert probe.wait(lambda: len(probe.states) == 1, 60.0)
+        # no answer: the plant waits (nothing new for well under its timeout)
+        assert not probe.wait(lambda: len(probe.states) > 1, 0.5)
+        for k in range(1, 6):
+            probe.pub_u.publish(Float64(data=1.0))
+            assert probe.wait(lambda k=k: len(probe.states) == k + 1, 5.0)
+        t = [s[0] for s in probe.states]
+        assert np.allclose(np.diff(t), 0.002, atol=1e-9) and probe.clock[: len(t)] == pytest.approx(t, abs=1e-9)
+        # the disturbance pulse: an impulsive change of alpha before the next step
+        probe.pub_d.publish(Float64(data=0.1))
+        assert probe.wait(lambda: int(probe.diag.get("disturbances", 0)) == 1, 5.0), probe.diag
+        probe.pub_u.publish(Float64(data=-2.0))
+        assert probe.wait(lambda: len(probe.states) == 7, 5.0)
+        p, lim = load_params(), load_limits()
+        ref = Plant(p, probe.states[5][1] + np.array([0.0, 0.1, 0.0, 0.0]), 1e-3, lim)
+        np.testing.assert_allclose(probe.states[6][1], ref.advance(-2.0, 2), rtol=0, atol=1e-12)
+        # no answer within lockstep_timeout: one step with the held command, counted stale
+        assert probe.wait(lambda: len(probe.states) == 8, 5.0)
+        assert probe.wait(lambda: int(probe.diag.get("stale_steps", 0)) >= 1, 3.0), probe.diag
+        ref.advance(-2.0, 2)
+        np.testing.assert_allclose(probe.states[7][1], ref.X, rtol=0, atol=1e-12)
+    finally:
+        probe.close()
+        _stop(proc)
