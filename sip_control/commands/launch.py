@@ -1,8 +1,9 @@
 """Start the node graph as separate processes: ``sip launch``.
 
-Runs ``plant_sim``, ``stabilizer`` and ``supervisor`` (and ``swingup`` and
-``recorder`` when they are installed) with one parameter file (default:
-``config/sip.yaml``), each as ``python -m <module> --ros-args ...`` in its
+Runs ``plant_sim`` (or, with ``--plant bridge --port PATH``, ``plant_bridge``
+on the cart's board or on ``sip emulate``), ``stabilizer`` and ``supervisor``
+(and ``swingup`` and ``recorder`` when they are installed) with one parameter
+file (default: ``config/sip.yaml``), each as ``python -m <module> --ros-args ...`` in its
 own session. Ctrl-C (SIGINT) or SIGTERM to ``sip launch`` is forwarded: the
 plant, the controllers and the supervisor are stopped first, the recorder
 last so that the bag holds everything, each with SIGINT, then SIGTERM and
@@ -32,6 +33,7 @@ HELP = "run plant, stabilizer, supervisor (and recorder, swing-up) as separate R
 #: node name -> module with a main(); optional nodes are started when importable.
 NODES = {
     "plant_sim": "sip_plant.nodes.plant_sim",
+    "plant_bridge": "sip_plant.nodes.plant_bridge",
     "stabilizer": "sip_control.nodes.stabilizer",
     "swingup": "sip_control.nodes.swingup",
     "supervisor": "sip_control.nodes.supervisor",
@@ -56,6 +58,8 @@ class GraphOptions:
     autostart: bool = True
     stats_file: str | None = None
     log_dir: str | None = None
+    plant: str = "sim"
+    port: str | None = None
     extra: dict[str, list[str]] = field(default_factory=dict)
 
 
@@ -93,6 +97,9 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
 
     params = str(Path(o.params) if o.params else config_path())
     nodes = [n for n in NODES if n not in OPTIONAL or available(n)]
+    if o.plant == "bridge" and (not o.port or o.clock == "lockstep"):
+        raise ValueError("--plant bridge needs --port and runs in real time only")
+    nodes.remove("plant_sim" if o.plant == "bridge" else "plant_bridge")
     record = available("recorder") if o.record is None else o.record
     if record and not available("recorder"):
         raise ValueError("--record: the recorder node is not installed")
@@ -110,6 +117,10 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
             argv += ["-p", "start_topics:=[" + ",".join(f"'{t}={k}'" for t, k in _wait_for(nodes).items()) + "]"]
             if o.stats_file:
                 argv += _p("stats_file", o.stats_file)
+        elif n == "plant_bridge":
+            argv += _p("port", o.port) + _p("rate", float(o.rate)) + _p("duration", float(o.duration))
+            argv += _p("start_subscribers", listeners) + _p("start_settle", 0.5)
+            argv += ["-p", "start_topics:=[" + ",".join(f"'{t}={k}'" for t, k in _wait_for(nodes).items()) + "]"]
         elif n != "recorder":  # the recorder stamps with receive times and polls on wall time
             argv += _p("use_sim_time", lockstep)
         if n == "stabilizer" and o.method:
@@ -222,7 +233,7 @@ def run_graph(o: GraphOptions, wall_limit: float | None = None) -> tuple[int, di
         while stop["sig"] is None:
             ex = graph.exited()
             if ex:
-                early = {n: s for n, s in ex.items() if n != "plant_sim" or s != 0}
+                early = {n: s for n, s in ex.items() if n not in ("plant_sim", "plant_bridge") or s != 0}
                 break
             if wall_limit is not None and time.monotonic() - t0 > wall_limit:
                 print(f"sip launch: wall-clock limit of {wall_limit:.0f} s reached", file=sys.stderr)
@@ -273,6 +284,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="leave the supervisor idle until /sip/supervisor/start is called")
     parser.add_argument("--stats", dest="stats_file", help="write the plant's loop figures (JSON) here")
     parser.add_argument("--log-dir", help="write each node's output to <dir>/<node>.log")
+    parser.add_argument("--plant", choices=("sim", "bridge"), default="sim",
+                        help="simulated plant, or the cart's board on a serial port (default sim)")
+    parser.add_argument("--port", help="with --plant bridge: the serial device (e.g. the pty of sip emulate)")
 
 
 def options_from_args(args: argparse.Namespace) -> GraphOptions:
@@ -281,6 +295,7 @@ def options_from_args(args: argparse.Namespace) -> GraphOptions:
         params=args.params, clock=args.clock, rate=args.rate, duration=args.duration,
         initial_state=list(args.initial_state), record=args.record, bag=args.bag, storage=args.storage,
         method=args.method, autostart=args.autostart, stats_file=args.stats_file, log_dir=args.log_dir,
+        plant=args.plant, port=args.port,
     )
 
 

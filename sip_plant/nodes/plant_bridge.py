@@ -24,6 +24,8 @@ CDC and pseudo-terminals), ``rate`` (Hz, 500: the state rate requested),
 (m/count, 2.275e-5), ``pendulum_resolution`` (rad/count, 2 pi/4096),
 ``velocity_cutoff`` (Hz, 30: cut-off of the filtered differentiation),
 ``state_timeout`` (s, 0.1: host watchdog), ``reconnect_period`` (s, 1.0),
+``duration`` (s of publishing after the start, 0 = unbounded; the node
+exits at the end, as ``plant_sim``),
 and, as ``plant_sim``, ``start_subscribers`` (2), ``start_topics`` and
 ``start_settle`` (s, 0.5): the first state is published once that many
 subscribers of ``/sip/joint_states`` and a publisher of ``/sip/voltage``
@@ -88,12 +90,16 @@ class PlantBridgeNode(Node):
             state_timeout=param("state_timeout", 0.1, "host watchdog: no state for this long (s)"),
         )
         self.reconnect_period = param("reconnect_period", 1.0, "seconds between attempts to open the port")
+        self.duration = param("duration", 0.0, "seconds to publish after the start (0 = unbounded)")
+        self._t_start = math.inf
         self.start_subs = self.declare_parameter("start_subscribers", 2, d(
             description="subscribers of /sip/joint_states to wait for before the first state",
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)], read_only=True)).value
         self.start_topics = _parse_topics(param("start_topics", [""], '"topic=N": wait for N subscribers of each'))
         self.start_settle = param("start_settle", 0.5, "wall seconds to wait after they are matched")
         self.started = self.start_subs == 0 and not self.start_topics
+        if self.started:
+            self._t_start = time.monotonic()
         self._settle_since: float | None = None
         if not self.port_path:
             raise ValueError("parameter 'port' (the serial device) is required")
@@ -222,11 +228,15 @@ class PlantBridgeNode(Node):
             self._settle_since = now
         if now - self._settle_since >= self.start_settle:
             self.started = True
+            self._t_start = now
             self.get_logger().info("graph connected: publishing states")
 
     def housekeeping(self) -> None:
         if not self.started:
             self.wait_for_graph()
+        elif self.duration > 0 and time.monotonic() - self._t_start >= self.duration:
+            self.get_logger().info(f"run finished after {self.duration:g} s")
+            raise SystemExit(0)
         if self.serial is None:
             if time.monotonic() - self._last_open >= self.reconnect_period:
                 self.open_port()
