@@ -121,6 +121,12 @@ class Plant:
     end_stops : bool
         Model the end stops (True) or let the cart run beyond the track,
         only recording that it left (False, for stability maps).
+    coulomb : float
+        Coulomb (dry) friction on the cart (N), absent from the controllers'
+        model; 0 by default. It acts as ``-coulomb tanh(xdot / 1 mm/s)``,
+        evaluated at the start of each step and entered as the equivalent
+        motor voltage ``F Rm rmp / (Kg Kt)`` (a force on the cart enters the
+        equations exactly as the motor's does).
 
     Attributes
     ----------
@@ -137,6 +143,7 @@ class Plant:
     dt: float = 1e-3
     limits: Limits = field(default_factory=Limits)
     end_stops: bool = True
+    coulomb: float = 0.0
 
     def __post_init__(self) -> None:
         self.X = np.array(self.X0, dtype=float)
@@ -144,6 +151,8 @@ class Plant:
             raise ValueError(f"state must have 4 components, got shape {self.X.shape}")
         if not self.dt > 0:
             raise ValueError(f"integration step must be > 0, got {self.dt!r}")
+        if not self.coulomb >= 0:
+            raise ValueError(f"Coulomb friction must be >= 0 N, got {self.coulomb!r}")
         self.t = 0.0
         self.left_track = np.zeros(self.X.shape[:-1], dtype=bool)
         self.at_stop = np.zeros(self.X.shape[:-1], dtype=bool)
@@ -173,8 +182,13 @@ class Plant:
         ua = self.saturate(u)
         if disturbance is not None:
             self.X = self.X + disturbance
+        volts_per_newton = self.p.Rm * self.p.rmp / (self.p.Kg * self.p.Kt)
         for _ in range(n_steps):
-            self.X = rk4_step(self.X, ua, self.dt, self.p)
+            if self.coulomb:
+                friction = -self.coulomb * np.tanh(self.X[..., 2] / 1e-3)
+                self.X = rk4_step(self.X, ua + volts_per_newton * friction, self.dt, self.p)
+            else:
+                self.X = rk4_step(self.X, ua, self.dt, self.p)
             if self.end_stops:
                 self.at_stop = end_stop(self.X, self.limits.track, self.p)
             else:
