@@ -20,7 +20,11 @@ Parameters
 alphadot]), ``duration`` (s of plant time, 0 = unbounded; the node exits at
 the end), ``end_stops`` (bool), ``disturbance_kind`` (``angle`` | ``rate``),
 ``start_subscribers`` and ``start_settle`` (see Start), ``lockstep_timeout``,
-``stats_file`` (JSON of the loop figures, written at exit; empty = none).
+``stats_file`` (JSON of the loop figures, written at exit; empty = none),
+``sensing`` (publish encoder counts and filtered-difference rates, as the
+hardware bridge does, instead of the true state; ``sensing_cutoff`` Hz,
+``sensing_noise`` counts; see :mod:`sip_plant.sensing`), ``coulomb`` (N of
+dry friction on the cart, which the controllers' model lacks).
 
 Start
 -----
@@ -92,6 +96,7 @@ from sip_plant.loopstats import format_summary, loop_summary
 from sip_plant.model import motor_force
 from sip_plant.nodes.ros_params import declare_model
 from sip_plant.nodes.spin import spin_node
+from sip_plant.sensing import Encoders
 
 __all__ = ["PlantSimNode", "main"]
 
@@ -134,6 +139,15 @@ class PlantSimNode(Node):
             description="lockstep: wall seconds to wait for an answer", read_only=True)).value
         self.stats_file = self.declare_parameter("stats_file", "", d(
             description="write the loop figures (JSON) here at exit", read_only=True)).value
+        sensing = self.declare_parameter("sensing", False, d(
+            description="publish what the encoders and a filtered difference measure, not the true state",
+            read_only=True)).value
+        cutoff = self.declare_parameter("sensing_cutoff", 20.0, d(
+            description="sensing: cut-off of the differentiating filter (Hz)", read_only=True)).value
+        noise = self.declare_parameter("sensing_noise", 0.0, d(
+            description="sensing: position noise before quantization (counts)", read_only=True)).value
+        coulomb = self.declare_parameter("coulomb", 0.0, d(
+            description="Coulomb friction on the cart, unknown to the controllers (N)", read_only=True)).value
         if self.mode not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {self.mode!r}")
         if self.dist_kind not in DISTURBANCES:
@@ -146,7 +160,8 @@ class PlantSimNode(Node):
         self.period = 1.0 / rate
         self.n_steps = steps_per_sample(self.period, dt)
         self.K = int(round(self.duration * rate)) if self.duration > 0 else None
-        self.plant = Plant(self.p, np.array(X0, dtype=float), dt, self.limits, end_stops)
+        self.plant = Plant(self.p, np.array(X0, dtype=float), dt, self.limits, end_stops, coulomb)
+        self.encoders = Encoders(self.period, 2 * math.pi * cutoff, noise=noise) if sensing else None
 
         self.k = 0                 # index of the last published state
         self.u = 0.0               # held command (V)
@@ -189,7 +204,7 @@ class PlantSimNode(Node):
         return self.k * self.period
 
     def publish_state(self) -> None:
-        X = self.plant.X
+        X = self.plant.X if self.encoders is None else self.encoders(self.plant.X)
         Fc = float(motor_force(X[2], self.plant.saturate(self.u), self.p))
         if self.mode == "lockstep":
             t = self.t_k()
