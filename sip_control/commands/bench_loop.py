@@ -50,5 +50,8 @@ def run(args: argparse.Namespace) -> int:
             status = 1
             continue
         print(format_summary(stats), flush=True)
+        print(f"    {stats['published']} states published for {stats['samples']} periods "
+              f"({stats.get('missed_samples', 0)} integrated late), {stats['commands']} commands received",
+              flush=True)
         status |= st
     return status
