@@ -152,6 +152,7 @@ def test_simulate_reports_a_departure_from_the_track(capsys):
         (["--voltage-limit", "0"], "--voltage-limit"),
         (["--duration", "-1"], "--duration"),
         (["--R", "nan"], "R must be finite"),
+        (["--out", "no/such/dir/run.npz"], "--out: no directory"),
     ],
 )
 def test_simulate_bad_input_is_reported(capsys, argv, words):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 
 from ._stabilizer_args import CommandError, add_weight_arguments, build_stabilizer, load_plant, report
 
@@ -75,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
                 raise CommandError(f"--{name} must be a positive number, got {v!r}")
         if not all(math.isfinite(v) for v in args.x0):
             raise CommandError(f"--x0 must be finite, got {args.x0}")
+        if args.out and not os.path.isdir(os.path.dirname(os.path.abspath(args.out))):
+            raise CommandError(f"--out: no directory for {args.out}")
         try:
             steps_per_sample(1.0 / args.rate, args.dt)
         except ValueError as e:
