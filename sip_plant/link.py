@@ -19,13 +19,18 @@ import numpy as np
 from . import protocol as pr
 from .model import wrap_angle
 
-__all__ = ["VelocityEstimator", "Sample", "HostLink", "CART_RESOLUTION", "PENDULUM_RESOLUTION"]
+__all__ = ["VelocityEstimator", "Sample", "HostLink", "CART_RESOLUTION", "PENDULUM_RESOLUTION", "DEFAULT_CUTOFF"]
 
 #: Quanser IP02 encoder resolutions (MODEL.md): m/count and rad/count.
 CART_RESOLUTION = 2.275e-5
 PENDULUM_RESOLUTION = 2 * math.pi / 4096
 
 _MAX_GAP = 0.1  # s of device time after which the velocity filter restarts
+#: Default cut-off of the velocity filter (Hz). With the IP02's 4096-count
+#: pendulum encoder and the LQR of (3.24) at 500 Hz, 30 Hz lets about 3.5 V rms
+#: of quantization noise through to the motor, 10 Hz about 1.3 V, with the
+#: same balance (``test_bridge``); Quanser's own differentiators use 50 rad/s.
+DEFAULT_CUTOFF = 10.0
 
 
 class VelocityEstimator:
@@ -144,7 +149,7 @@ class HostLink:
         self,
         cart_resolution: float = CART_RESOLUTION,
         pendulum_resolution: float = PENDULUM_RESOLUTION,
-        cutoff: float = 30.0,
+        cutoff: float = DEFAULT_CUTOFF,
         watchdog_ms: int = 100,
         state_period_us: int = 2000,
         state_timeout: float = 0.1,

@@ -108,6 +108,29 @@ def test_converted_state_follows_the_plant():
     assert loop.link.phase == "streaming"
 
 
+def test_balances_through_the_protocol_in_process():
+    """Device, HostLink and the LQR of the seed on one fake clock at 500 Hz, no latency."""
+    from sip_control.stabilizers import make_stabilizer
+
+    ctrl = make_stabilizer("lqr", PlantParams(), [800, 150, 1, 1], 0.1)
+    dev = Device(PlantParams(), Limits(), [0.0, math.radians(3.0), 0, 0], now=0.0)
+    link = HostLink()
+    t = 0.0
+    link.receive(b"".join(dev.receive(link.open(t), t)), t)
+    alpha, V = [], []
+    while t < 6.0:
+        t += 0.0005
+        for s in link.receive(b"".join(dev.step(t)), t):
+            dev.receive(link.command(float(ctrl(s.X)), t), t)
+            alpha.append(dev.plant.X[1])
+            V.append(dev.voltage)
+    alpha, V = np.degrees(alpha[len(alpha) // 2 :]), np.array(V[len(V) // 2 :])
+    assert len(V) > 1400
+    assert np.max(np.abs(alpha)) < 0.5  # well inside the seed's 1 degree
+    # quantization noise reaches the motor through the velocity estimate; bounded
+    assert np.std(V) < 2.0
+
+
 def test_latency_from_the_echoed_sequence():
     loop = Loop()
     loop.run(0.2, voltage=1.0)

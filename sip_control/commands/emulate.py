@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGUSR1, toggle_silent)
     signal.signal(signal.SIGUSR2, let_go)
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())  # also when started in the background
     emu.device.hold = args.hold > 0
     t_hello = None
     emu.start()

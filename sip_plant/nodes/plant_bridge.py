@@ -22,7 +22,7 @@ Parameters
 CDC and pseudo-terminals), ``rate`` (Hz, 500: the state rate requested),
 ``watchdog_ms`` (100: the device watchdog requested), ``cart_resolution``
 (m/count, 2.275e-5), ``pendulum_resolution`` (rad/count, 2 pi/4096),
-``velocity_cutoff`` (Hz, 30: cut-off of the filtered differentiation),
+``velocity_cutoff`` (Hz, 10: cut-off of the filtered differentiation),
 ``state_timeout`` (s, 0.1: host watchdog), ``reconnect_period`` (s, 1.0),
 ``duration`` (s of publishing after the start, 0 = unbounded; the node
 exits at the end, as ``plant_sim``),
@@ -54,7 +54,7 @@ from msg_adapters.diagnostics import ERROR, OK, WARN, diagnostic_array
 from msg_adapters.joint_state import stamp_to_sec, state_to_msg
 from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
-from sip_plant.link import CART_RESOLUTION, PENDULUM_RESOLUTION, HostLink, Sample
+from sip_plant.link import CART_RESOLUTION, DEFAULT_CUTOFF, PENDULUM_RESOLUTION, HostLink, Sample
 from sip_plant.model import motor_force
 from sip_plant.nodes.plant_sim import _parse_topics
 from sip_plant.nodes.ros_params import declare_model
@@ -84,7 +84,7 @@ class PlantBridgeNode(Node):
             cart_resolution=param("cart_resolution", CART_RESOLUTION, "cart encoder (m/count)"),
             pendulum_resolution=param("pendulum_resolution", PENDULUM_RESOLUTION,
                                       "pendulum encoder (rad/count), 0 hanging down"),
-            cutoff=param("velocity_cutoff", 30.0, "cut-off of the filtered differentiation (Hz)"),
+            cutoff=param("velocity_cutoff", DEFAULT_CUTOFF, "cut-off of the filtered differentiation (Hz)"),
             watchdog_ms=watchdog_ms,
             state_period_us=int(round(1e6 / rate)) if math.isfinite(rate) and rate >= 16 else -1,
             state_timeout=param("state_timeout", 0.1, "host watchdog: no state for this long (s)"),
