@@ -22,8 +22,7 @@ Hand-over (the mode switch of the seed's Fig. B.11)
 - ``start`` enters ``balance`` if the last state is already inside the catch
   region, otherwise ``swing_up`` (refused if swing-up is disabled).
 - catch: ``swing_up -> balance`` when ``|alpha| < catch_angle`` and
-  ``|alphadot| < catch_rate`` and, if ``catch_cart`` is finite, the cart
-  leaves the stabilizer room, ``|x + catch_horizon xdot| < catch_cart``;
+  ``|alphadot| < catch_rate``;
 - release: ``balance -> swing_up`` when ``|alpha| > release_angle``
   (``balance -> fault`` if swing-up is disabled: the pendulum fell).
 
@@ -68,11 +67,6 @@ class SupervisorConfig:
         Catch region: ``|alpha| < catch_angle`` (rad).
     catch_rate : float
         Catch region: ``|alphadot| < catch_rate`` (rad/s).
-    catch_cart : float
-        Catch region: ``|x + catch_horizon xdot| < catch_cart`` (m); ``inf``
-        (the default) leaves the cart out of the catch condition.
-    catch_horizon : float
-        Look-ahead of the cart position in the catch condition (s).
     release_angle : float
         Release to swing-up when ``|alpha| > release_angle`` (rad); must be
         at least ``catch_angle`` so that catch and release do not chatter.
@@ -85,8 +79,6 @@ class SupervisorConfig:
     state_timeout: float = 0.2
     catch_angle: float = 0.3
     catch_rate: float = 3.0
-    catch_cart: float = math.inf
-    catch_horizon: float = 0.33
     release_angle: float = 0.6
     swing_up: bool = True
 
@@ -96,8 +88,6 @@ class SupervisorConfig:
             if f.name == "swing_up":
                 if not isinstance(v, bool):
                     raise ValueError(f"swing_up: expected a bool, got {v!r}")
-                continue
-            if f.name == "catch_cart" and v == math.inf:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{f.name}: must be a finite number > 0, got {v!r}")
@@ -195,10 +185,8 @@ class Supervisor:
 
     # -- the loop ---------------------------------------------------------------
     def in_catch_region(self, X: np.ndarray) -> bool:
-        """Whether ``|alpha| < catch_angle``, ``|alphadot| < catch_rate`` and the cart has room."""
-        c = self.config
-        return (abs(float(wrap_angle(X[1]))) < c.catch_angle and abs(X[3]) < c.catch_rate
-                and abs(X[0] + c.catch_horizon * X[2]) < c.catch_cart)
+        """Whether ``|alpha| < catch_angle`` and ``|alphadot| < catch_rate``."""
+        return abs(float(wrap_angle(X[1]))) < self.config.catch_angle and abs(X[3]) < self.config.catch_rate
 
     @property
     def active(self) -> str | None:
