@@ -77,6 +77,7 @@ def _pairs(items: list[str], what: str) -> dict[str, str]:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from sip_control.commands._stabilizer_args import CommandError, q_matrix
     from sip_control.region import AXES, Criterion, Progress, first_failure_angle, grid, simulate_region
     from sip_control.stabilizers import WeightError, make_stabilizer
     from sip_plant.params import Limits, ParameterError, load_limits, load_params
@@ -89,8 +90,9 @@ def run(args: argparse.Namespace) -> int:
         elif args.voltage_limit is not None:
             limits = Limits(voltage=args.voltage_limit, track=limits.track)
         methods = args.controller or ["lqr", "power_series"]
-        controllers = {m: make_stabilizer(m, p, args.Q, args.R) for m in methods}
-    except (ParameterError, WeightError, ValueError, FileNotFoundError) as e:
+        Q = q_matrix(args.Q)
+        controllers = {m: make_stabilizer(m, p, Q, args.R) for m in methods}
+    except (ParameterError, WeightError, ValueError, FileNotFoundError, CommandError) as e:
         print(f"sip region: {e}", file=sys.stderr)
         return 2
     criterion = Criterion(horizon=args.horizon, track=args.track)

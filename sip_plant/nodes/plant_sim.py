@@ -21,7 +21,9 @@ alphadot]), ``duration`` (s of plant time, 0 = unbounded; the node exits at
 the end), ``end_stops`` (bool), ``disturbance_kind`` (``angle`` | ``rate``),
 ``start_subscribers`` and ``start_settle`` (see Start), ``lockstep_timeout``,
 ``stats_file`` (JSON of the loop figures, written at exit; empty = none),
-``sensing`` (publish encoder counts and filtered-difference rates, as the
+``disturbance_schedule`` ([t1, v1, ...]: pulses at plant times t, as if
+received on ``/sip/disturbance``; deterministic in lockstep), ``sensing``
+(publish encoder counts and filtered-difference rates, as the
 hardware bridge does, instead of the true state; ``sensing_cutoff`` Hz,
 ``sensing_noise`` counts; see :mod:`sip_plant.sensing`), ``coulomb`` (N of
 dry friction on the cart, which the controllers' model lacks).
@@ -83,6 +85,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -146,6 +149,9 @@ class PlantSimNode(Node):
             description="sensing: cut-off of the differentiating filter (Hz)", read_only=True)).value
         noise = self.declare_parameter("sensing_noise", 0.0, d(
             description="sensing: position noise before quantization (counts)", read_only=True)).value
+        schedule = self.declare_parameter("disturbance_schedule", Parameter.Type.DOUBLE_ARRAY, d(
+            description="[t1, v1, t2, v2, ...]: disturbances of /sip/disturbance's kind at plant times t (s)",
+            read_only=True)).value or []
         coulomb = self.declare_parameter("coulomb", 0.0, d(
             description="Coulomb friction on the cart, unknown to the controllers (N)", read_only=True)).value
         if self.mode not in CLOCKS:
@@ -161,6 +167,9 @@ class PlantSimNode(Node):
         self.n_steps = steps_per_sample(self.period, dt)
         self.K = int(round(self.duration * rate)) if self.duration > 0 else None
         self.plant = Plant(self.p, np.array(X0, dtype=float), dt, self.limits, end_stops, coulomb)
+        if len(schedule) % 2 or not all(math.isfinite(v) for v in schedule):
+            raise ValueError(f"disturbance_schedule must be pairs of finite [t, value], got {list(schedule)}")
+        self.schedule = sorted(zip(schedule[0::2], schedule[1::2], strict=True))
         self.encoders = Encoders(self.period, 2 * math.pi * cutoff, noise=noise) if sensing else None
 
         self.k = 0                 # index of the last published state
@@ -220,7 +229,9 @@ class PlantSimNode(Node):
         """Integrate ``periods`` sample periods with the held command, then publish the new state."""
         self.pub_applied.publish(float_to_msg(self.plant.saturate(self.u)))
         was = bool(self.plant.at_stop)
-        for _ in range(periods):
+        for i in range(periods):
+            while self.schedule and self.schedule[0][0] <= (self.k + i) * self.period + 1e-9:
+                self.disturb(self.schedule.pop(0)[1])
             self.plant.advance(self.u, self.n_steps, self.pending)
             self.pending = None
         if bool(self.plant.at_stop) and not was:
@@ -259,6 +270,10 @@ class PlantSimNode(Node):
         if v is None:
             self.dropped += 1
             return
+        self.disturb(v)
+
+    def disturb(self, v: float) -> None:
+        """Add a pulse of ``v`` (rad or rad/s, by ``disturbance_kind``) before the next step."""
         dX = np.zeros(4)
         dX[DISTURBANCES[self.dist_kind]] = v
         self.pending = dX if self.pending is None else self.pending + dX
