@@ -80,13 +80,17 @@ class PlantBridgeNode(Node):
         self.baudrate = param("baudrate", 921600, "UART baud rate (ignored by USB CDC and ptys)")
         rate = param("rate", 500.0, "state rate requested from the device (Hz)")
         watchdog_ms = param("watchdog_ms", 100, "device watchdog requested (ms)")
+        if not (isinstance(rate, float) and 16.0 <= rate <= 1000.0):
+            raise ValueError(f"rate must be within 16..1000 Hz (the protocol's state period), got {rate!r}")
+        if not 0 <= watchdog_ms <= 1000:
+            raise ValueError(f"watchdog_ms must be within 0..1000 (0: the device's default), got {watchdog_ms!r}")
         self.link = HostLink(
             cart_resolution=param("cart_resolution", CART_RESOLUTION, "cart encoder (m/count)"),
             pendulum_resolution=param("pendulum_resolution", PENDULUM_RESOLUTION,
                                       "pendulum encoder (rad/count), 0 hanging down"),
             cutoff=param("velocity_cutoff", DEFAULT_CUTOFF, "cut-off of the filtered differentiation (Hz)"),
             watchdog_ms=watchdog_ms,
-            state_period_us=int(round(1e6 / rate)) if math.isfinite(rate) and rate >= 16 else -1,
+            state_period_us=int(round(1e6 / rate)),
             state_timeout=param("state_timeout", 0.1, "host watchdog: no state for this long (s)"),
         )
         self.reconnect_period = param("reconnect_period", 1.0, "seconds between attempts to open the port")
