@@ -54,6 +54,7 @@ def _nodes(context):
             "start_subscribers": listeners,
             "start_topics": [f"{t}={n}" for t, n in wait.items()],
             "start_settle": 1.0 if lockstep else 0.5,
+            "lockstep_timeout": 30.0,
         }],
     )
     stab = {"method": arg("method")} if arg("method") else {}
@@ -63,7 +64,7 @@ def _nodes(context):
              parameters=[params, sim_time, stab]),
         Node(package=PACKAGE, executable="supervisor", name="supervisor", output="screen",
              parameters=[params, sim_time, {"autostart": True, "swing_up": swingup,
-                                            "controller_timeout": 2.0 if lockstep else 0.5}]),
+                                            "controller_timeout": 10.0 if lockstep else 0.5}]),
         RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=[EmitEvent(event=Shutdown())])),
     ]
     if swingup:

@@ -113,7 +113,7 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
         if n == "plant_sim":
             argv += _p("clock", o.clock) + _p("rate", float(o.rate)) + _p("duration", float(o.duration))
             argv += _p("initial_state", o.initial_state) + _p("start_subscribers", listeners)
-            argv += _p("start_settle", 1.0 if lockstep else 0.5)
+            argv += _p("start_settle", 1.0 if lockstep else 0.5) + _p("lockstep_timeout", 30.0)
             argv += ["-p", "start_topics:=[" + ",".join(f"'{t}={k}'" for t, k in _wait_for(nodes).items()) + "]"]
             if o.stats_file:
                 argv += _p("stats_file", o.stats_file)
@@ -127,7 +127,7 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
             argv += _p("method", o.method)
         if n == "supervisor":
             argv += _p("autostart", o.autostart) + _p("swing_up", "swingup" in nodes)
-            argv += _p("controller_timeout", 2.0 if lockstep else 0.5)
+            argv += _p("controller_timeout", 10.0 if lockstep else 0.5)
         if n == "recorder":
             argv += _p("storage", o.storage)
             if o.bag:

@@ -22,15 +22,17 @@ answer (0 V) goes out at once.
 
 - Lockstep (``use_sim_time`` true): the controllers answer every state once,
   in order, so the n-th voltage of a controller is its answer to the n-th
-  state; the supervisor waits until the active controller has sent as many
-  voltages as the supervisor has received states. This gives exactly the
-  in-process sequence, including at a catch or release.
+  state; the supervisor waits until every running controller (the
+  stabilizer, and the swing-up when ``swing_up`` is set) has sent as many
+  voltages as the supervisor has received states, and forwards the active
+  one's. This gives exactly the in-process sequence, including at a catch
+  or release, and no controller can fall behind while it is inactive.
 - Real time: the answer is the first voltage of the active controller that
   arrived since the previous answer (a late controller simply lags).
 
-If the active controller does not answer a state within
+If the controller(s) awaited do not answer a state within
 ``controller_timeout`` (wall seconds), the supervisor faults and answers
-0 V. A timer (wall clock, 100 Hz) also checks for a stale state
+0 V (in ``fault`` it answers at once). A timer (wall clock, 100 Hz) also checks for a stale state
 (``state_timeout``, on the node's clock, so never in lockstep while the
 plant waits). When the simulated plant reports on ``/diagnostics`` that its
 run is over (status ``sip/plant_sim``, message ``finished``), the supervisor
@@ -158,16 +160,22 @@ class SupervisorNode(Node):
         self.count[name] += 1
         self.latest[name] = float(msg.data)   # NaN or inf passes on: the core faults on it
         self.fresh[name] = True
-        if self.pending and name == self.sup.active:
+        if self.pending and (self.lockstep or name == self.sup.active):
             self.try_answer()
 
     def try_answer(self) -> None:
-        active = self.sup.active
-        if active is not None:
-            ready = self.count[active] >= self.n_states if self.lockstep else self.fresh[active]
-            if not ready:
+        if self.lockstep:
+            # every running controller must have answered this state: the loop goes at the pace of
+            # the slowest, so none falls behind (and the counts stay matched) while it is inactive
+            if self.sup.mode != FAULT and any(self.count[c] < self.n_states for c in self.expected()):
                 return
+        elif self.sup.active is not None and not self.fresh[self.sup.active]:
+            return
         self.answer()
+
+    def expected(self) -> tuple[str, ...]:
+        """The controllers that answer every state (the swing-up only when configured)."""
+        return CONTROLLERS if self.sup.config.swing_up else ("stabilizer",)
 
     def answer(self) -> None:
         u, mode, _ = self.sup.command(self.latest["swingup"], self.latest["stabilizer"])
@@ -180,7 +188,9 @@ class SupervisorNode(Node):
 
     def watch(self) -> None:
         if self.pending and time.monotonic() - self.pending_since > self.controller_timeout:
-            self.sup.fault(f"no command from {self.sup.active} within {self.controller_timeout} s")
+            late = [c for c in self.expected() if self.count[c] < self.n_states] if self.lockstep else [
+                self.sup.active]
+            self.sup.fault(f"no command from {', '.join(str(c) for c in late)} within {self.controller_timeout} s")
             self.answer()
         if self.sup.check_stale(self.now()):
             self.publish_mode()
