@@ -173,6 +173,24 @@ def test_sigkill_loses_at_most_one_flush_period(ros_env, tmp_path, storage):
           f">= 1000 published before the kill (last progress line {published})")
 
 
+@pytest.mark.ros
+@pytest.mark.parametrize(("args", "words"), [
+    (["-p", "storage:=hdf5"], "storage must be one of mcap, sqlite3"),
+    (["-p", "output:={existing}"], "exists already"),
+])
+def test_bad_parameters_are_reported(ros_env, tmp_path, args, words):
+    existing = tmp_path / "taken"
+    existing.mkdir()
+    args = [a.format(existing=existing) for a in args]
+    res = subprocess.run(
+        [sys.executable, "-m", "sip_control.nodes.recorder", "--ros-args",
+         "-p", f"output:={tmp_path / 'new'}", *args],
+        cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)}, capture_output=True, text=True, timeout=60,
+    )
+    assert res.returncode == 2
+    assert words in res.stderr and "Traceback" not in res.stderr
+
+
 # ----------------------------------------------------------- publisher script
 
 
