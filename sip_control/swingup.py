@@ -31,13 +31,14 @@ float) or a batch ``(N, 4)`` (returns an ``(N,)`` array).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
-from sip_plant.model import accelerations, mechanical_energy, motor_force, pendulum_energy
 from sip_control.supervisor import SupervisorConfig
+from sip_plant.model import accelerations, pendulum_energy
 from sip_plant.params import PlantParams
 
 __all__ = [
@@ -90,40 +91,58 @@ def voltage_for_acceleration(X: np.ndarray, a: np.ndarray | float, p: PlantParam
     return (a - a0) / (a1 - a0)
 
 
+def outer_zone(X: np.ndarray, track: float, eta: float, brake: np.ndarray | float) -> np.ndarray:
+    """Whether the cart moves outward and would stop beyond ``eta * track``.
+
+    The stopping point under a deceleration ``brake`` is
+    ``|x| + xdot^2 / (2 brake)``; it is only a concern while the cart moves
+    outward, ``x xdot > 0``.
+
+    Parameters
+    ----------
+    X : ndarray, shape (..., 4)
+    track : float
+        Half length of the usable track (m).
+    eta : float
+        Fraction of it the cart may use (-).
+    brake : float or ndarray
+        Deceleration assumed for the stopping point (m/s^2), > 0.
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+    """
+    x, xd = X[..., 0], X[..., 2]
+    stop = np.abs(x) + xd**2 / (2.0 * np.maximum(brake, 1e-9))
+    return (x * xd > 0.0) & (stop >= eta * track)
+
+
 def sg(X: np.ndarray, Ep: np.ndarray, track: float, eta: float, brake: np.ndarray | float) -> np.ndarray:
     """The switching function ``sg(X)`` of (4.17), Fig. 4.1.
 
-    It depends on the direction of the cart's displacement and on where
-    the cart would stop. While the cart moves toward the centre, or would
-    stop short of ``eta * track`` when braked at ``brake``, it is the sign
-    that makes the energy grow toward 0, ``sign(-Ep cos(alpha) alphadot)``
-    (``sign(0) = +1``, which starts a pendulum at rest). When the cart moves
-    outward (``x xdot > 0``) and its stopping point
-    ``|x| + xdot^2 / (2 brake)`` reaches ``eta * track``, it is ``-sign(x)``:
-    the cart is braked whatever the pendulum does.
+    It depends on the direction of the cart's displacement and on where the
+    cart would stop. While the cart moves toward the centre, or would stop
+    short of ``eta * track`` (see :func:`outer_zone`), it is the sign that
+    makes the energy grow toward 0, ``sign(-Ep cos(alpha) alphadot)``
+    (``sign(0) = +1``, which starts a pendulum at rest). Otherwise it is
+    ``-sign(x)``: the cart is braked whatever the pendulum does.
 
     Parameters
     ----------
     X : ndarray, shape (..., 4)
     Ep : ndarray, shape (...)
         The pendulum's energy (4.1) (J).
-    track : float
-        Half length of the usable track (m).
-    eta : float
-        Fraction of it the cart may use, ``0 < eta < 1`` (-).
-    brake : float or ndarray, shape (...)
-        The deceleration the law applies when braking (m/s^2), > 0.
+    track, eta, brake : float
+        See :func:`outer_zone`.
 
     Returns
     -------
     ndarray, shape (...)
         +1 or -1.
     """
-    x, al, xd, ad = X[..., 0], X[..., 1], X[..., 2], X[..., 3]
+    al, ad = X[..., 1], X[..., 3]
     pump = _sign(-Ep * np.cos(al) * ad)
-    stop = np.abs(x) + xd**2 / (2.0 * np.maximum(brake, 1e-9))
-    outer = (x * xd > 0.0) & (stop >= eta * track)
-    return np.where(outer, -_sign(x), pump)
+    return np.where(outer_zone(X, track, eta, brake), -_sign(X[..., 0]), pump)
 
 
 # Validation -----------------------------------------------------------------
@@ -228,15 +247,20 @@ class EnergySwingup(_Law):
     equation = "(4.17)"
     GAINS = {
         "mu": _Gain(4.0, "-", "energy gain, per Mp lp"),
+        "E_ref": _Gain(0.0, "J", "energy the pendulum is brought to", -1.0, 1.0),
         "eta": _Gain(0.9, "-", "fraction of the usable track in sg(X)", 0.0, 1.0),
-        "a_max": _Gain(3.0, "m/s^2", "largest cart acceleration asked for"),
+        "a_max": _Gain(3.0, "m/s^2", "largest cart acceleration asked for; the braking in sg(X)"),
+        "rho": _Gain(0.5, "-", "braking assumed for the stopping point, fraction of a_max", 0.0, 1.0,
+                     high_open=False),
     }
 
     def acceleration(self, X: np.ndarray) -> np.ndarray:
         """The cart acceleration the law asks for (m/s^2)."""
-        Ep = pendulum_energy(X, self.p)
-        a = np.minimum(self.mu * np.abs(Ep) / (self.p.Mp * self.p.lp), self.a_max)
-        return a * sg(X, Ep, self.track, self.eta, a)
+        Ep = pendulum_energy(X, self.p) - self.E_ref
+        aE = np.minimum(self.mu * np.abs(Ep) / (self.p.Mp * self.p.lp), self.a_max)
+        brake = self.rho * self.a_max
+        A = np.where(outer_zone(X, self.track, self.eta, brake), self.a_max, aE)
+        return A * sg(X, Ep, self.track, self.eta, brake)
 
     def voltage(self, X: np.ndarray) -> np.ndarray:
         return voltage_for_acceleration(X, self.acceleration(X), self.p)
@@ -276,21 +300,26 @@ class DampedSwingup(_Law):
     equation = "(4.42)"
     GAINS = {
         "mu1": _Gain(4.8, "-", "energy gain, per Mp lp"),
+        "E_ref": _Gain(0.05, "J", "energy the pendulum is brought to", -1.0, 1.0),
         "mu2": _Gain(0.6, "1/s", "cart velocity feedback", 0.0, low_open=False),
         "mu3": _Gain(0.0115, "1/s^2", "cart position feedback", 0.0, low_open=False),
         "eta": _Gain(0.6, "-", "free fraction of the track in sg(X)", 0.0, 1.0),
         "c_min": _Gain(0.2, "-", "floor of |cos alpha| in the Bp compensation", 0.0, 1.0, high_open=False),
-        "a_max": _Gain(3.0, "m/s^2", "largest energy-pumping acceleration asked for"),
+        "a_max": _Gain(3.0, "m/s^2", "largest energy-pumping acceleration; the braking in sg(X)"),
+        "rho": _Gain(0.5, "-", "braking assumed for the stopping point, fraction of a_max", 0.0, 1.0,
+                     high_open=False),
     }
 
     def acceleration(self, X: np.ndarray) -> np.ndarray:
         """The cart acceleration the law asks for (m/s^2)."""
         p = self.p
-        Ep = pendulum_energy(X, p)
+        Ep = pendulum_energy(X, p) - self.E_ref
         x, al, xd, ad = X[..., 0], X[..., 1], X[..., 2], X[..., 3]
         loss = p.Bp * np.abs(ad) / (p.Mp * p.lp * np.maximum(np.abs(np.cos(al)), self.c_min))
-        a = np.minimum(self.mu1 * np.abs(Ep) / (p.Mp * p.lp), self.a_max) + loss
-        return sg(X, Ep, self.track, self.eta, a) * a - self.mu2 * xd - self.mu3 * x
+        aE = np.minimum(self.mu1 * np.abs(Ep) / (p.Mp * p.lp), self.a_max) + loss
+        brake = self.rho * self.a_max
+        A = np.where(outer_zone(X, self.track, self.eta, brake), self.a_max, aE)
+        return A * sg(X, Ep, self.track, self.eta, brake) - self.mu2 * xd - self.mu3 * x
 
     def voltage(self, X: np.ndarray) -> np.ndarray:
         return voltage_for_acceleration(X, self.acceleration(X), self.p)
@@ -330,32 +359,33 @@ class RobustSwingup(_Law):
     equation = "(4.28)"
     GAINS = {
         "mu": _Gain(4.0, "-", "energy gain, per Mp lp"),
+        "E_ref": _Gain(0.05, "J", "energy the pendulum is brought to", -1.0, 1.0),
         "eta": _Gain(0.9, "-", "free fraction of the usable track", 0.0, 1.0),
         "kappa": _Gain(1000.0, "1/s^4", "weight of the track penalty in V"),
-        "rho": _Gain(0.8, "-", "braking assumed for the stopping point, fraction of aE", 0.0, 1.0),
+        "rho": _Gain(0.5, "-", "braking assumed for the stopping point, fraction of a_max", 0.0, 1.0),
         "a_max": _Gain(3.0, "m/s^2", "largest cart acceleration asked for"),
     }
 
     def _terms(self, X: np.ndarray) -> tuple[np.ndarray, ...]:
-        e = pendulum_energy(X, self.p) / (self.p.Mp * self.p.lp)
-        aE = np.minimum(self.mu * np.abs(e), self.a_max)
-        x, al, xd, ad = X[..., 0], X[..., 1], X[..., 2], X[..., 3]
-        brake = np.maximum(self.rho * aE, 1e-9)
+        e = (pendulum_energy(X, self.p) - self.E_ref) / (self.p.Mp * self.p.lp)
+        x, xd = X[..., 0], X[..., 2]
+        brake = self.rho * self.a_max
         sigma = x + xd * np.abs(xd) / (2.0 * brake)
         z = np.maximum(np.abs(sigma) - self.eta * self.track, 0.0)
-        return e, aE, z, sigma, brake
+        return e, z, sigma, brake
 
     def lyapunov(self, X: np.ndarray) -> np.ndarray:
         """``V`` of (4.28) (m^2/s^4)."""
-        e, _, z, _, _ = self._terms(X)
+        e, z, _, _ = self._terms(X)
         return 0.5 * (e**2 + self.kappa * z**2)
 
     def acceleration(self, X: np.ndarray) -> np.ndarray:
         """The cart acceleration the law asks for (m/s^2)."""
-        e, aE, z, sigma, brake = self._terms(X)
+        e, z, sigma, brake = self._terms(X)
         al, xd, ad = X[..., 1], X[..., 2], X[..., 3]
         w = e * np.cos(al) * ad + self.kappa * z * _sign(sigma) * np.abs(xd) / brake
-        return -aE * _sign(w)
+        A = np.where(z > 0.0, self.a_max, np.minimum(self.mu * np.abs(e), self.a_max))
+        return -A * _sign(w)
 
     def voltage(self, X: np.ndarray) -> np.ndarray:
         return voltage_for_acceleration(X, self.acceleration(X), self.p)

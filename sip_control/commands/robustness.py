@@ -26,9 +26,10 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import SimpleNamespace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -101,6 +102,25 @@ def perturbed_params(p: Any, rng: np.random.Generator, n: int, spread: float) ->
     return ns, factors
 
 
+def catching_supervisor(stabilizer: Callable[[np.ndarray], Any], catch_voltage: float) -> type:
+    """A :class:`~sip_control.supervisor.Supervisor` whose catch also asks the stabilizer.
+
+    Besides the angle and rate window of the supervisor's configuration,
+    the catch waits until the stabilizer's own (unsaturated) command for the
+    state is within ``catch_voltage``: a state the stabilizer would answer
+    with a far saturated voltage is one it cannot hold on the finite track
+    (``docs/swingup.md``, "The hand-over"). ``catch_voltage = inf`` gives the
+    supervisor's own rule.
+    """
+    from sip_control.supervisor import Supervisor
+
+    class CatchingSupervisor(Supervisor):
+        def in_catch_region(self, X: np.ndarray) -> bool:
+            return super().in_catch_region(X) and abs(float(stabilizer(X))) < catch_voltage
+
+    return CatchingSupervisor
+
+
 @dataclass
 class Run:
     """Outcome of a batch of swing-ups (one entry per trial).
@@ -137,9 +157,10 @@ class Run:
         """Per trial None (success) or the cause of the failure."""
         out: list[str | None] = []
         for i in range(len(self.t_catch)):
-            faults = [r for (_, _, to, r) in self.modes[i] if to == "fault"]
+            faults = [(t, fr, r) for (t, fr, to, r) in self.modes[i] if to == "fault"]
             if faults:
-                out.append("fault: " + faults[0])
+                t, fr, r = faults[0]
+                out.append(f"fault in {fr} at t = {t:.2f} s: {r}")
             elif self.end_stop[i]:
                 out.append(f"cart reached the end stop (|x|max = {self.x_max[i]:.3f} m)")
             elif not np.isfinite(self.t_catch[i]):
@@ -169,6 +190,7 @@ def swing_and_catch(
     limits: Any = None,
     measure: Callable[[np.ndarray], np.ndarray] | None = None,
     keep_log: bool = False,
+    catch_voltage: float = math.inf,
 ) -> Run:
     """Swing up, catch and hold a batch of trials in-process.
 
@@ -195,12 +217,14 @@ def swing_and_catch(
         the angle wrapped.
     keep_log : bool
         Record the trajectories.
+    catch_voltage : float
+        See :func:`catching_supervisor` (V).
 
     Returns
     -------
     Run
     """
-    from sip_control.supervisor import BALANCE, SWING_UP, Supervisor, SupervisorConfig
+    from sip_control.supervisor import BALANCE, SWING_UP, SupervisorConfig
     from sip_plant.integrate import Plant, steps_per_sample
     from sip_plant.params import Limits
 
@@ -210,7 +234,8 @@ def swing_and_catch(
     N = X0.shape[0]
     n = steps_per_sample(period, dt)
     plant = Plant(plant_p, X0, dt, limits, end_stops=True)
-    sups = [Supervisor(sup_config) for _ in range(N)]
+    Sup = catching_supervisor(stabilizer, catch_voltage)
+    sups = [Sup(sup_config) for _ in range(N)]
     measure = measure or (lambda X: np.concatenate([X[..., :1], _wrap(X[..., 1:2]), X[..., 2:]], axis=-1))
     t_catch = np.full(N, np.nan)
     E_catch = np.full(N, np.nan)
@@ -219,7 +244,7 @@ def swing_and_catch(
     alpha_hold = np.zeros(N)
     hit = np.zeros(N, dtype=bool)
     last_catch = np.zeros(N)
-    K = int(round((swing_time + settle + hold) / period))
+    K = int(round((swing_time + 2 * (settle + hold)) / period))  # a bound; trials end on their own
     log: dict[str, list] = {"t": [], "X": [], "Vm": [], "mode": []}
     k = 0
     started = False
@@ -237,7 +262,6 @@ def swing_and_catch(
             s.observe(t, Y[i])
             if not started:
                 s.start()
-            was = s.mode
             ui, m, _ = s.command(float(u_sw[i]), float(u_st[i]))
             u[i] = ui
             mode.append(m)
@@ -247,7 +271,6 @@ def swing_and_catch(
                     t_catch[i] = t
                     E_catch[i] = float(pendulum_energy(X[i], plant_p if isinstance(plant_p.M, float)
                                                        else _row(plant_p, i)))
-            del was
         started = True
         Vm = np.clip(u, -limits.voltage, limits.voltage)
         x_max = np.maximum(x_max, np.abs(X[:, 0]))
@@ -259,9 +282,11 @@ def swing_and_catch(
             log["X"].append(X.copy())
             log["Vm"].append(Vm.copy())
             log["mode"].append(mode)
-        end = max(K, int(round((np.nanmax(np.where(np.isfinite(t_catch), last_catch, 0.0)) + settle + hold)
-                               / period)))
-        if k >= end:
+        # a trial is finished once in fault, or held for the whole window, or never caught in time
+        faulted = np.array([s.mode == "fault" for s in sups])
+        held = np.isfinite(t_catch) & (t >= last_catch + settle + hold)
+        lost = ~np.isfinite(t_catch) & (t >= swing_time)
+        if k >= K or np.all(faulted | held | lost):
             break
         plant.advance(u, n)
         hit |= plant.at_stop
@@ -288,6 +313,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="relative parameter error of the plant, uniform in +-spread (default 0.10)")
     parser.add_argument("--stabilizer", default="lqr", help="stabilizer used after the catch (default lqr)")
     parser.add_argument("--no-quantize", action="store_true", help="controllers see the true state")
+    parser.add_argument("--catch-voltage", type=float, default=20.0,
+                        help="catch only where the stabilizer's own command is within this (V; inf: off)")
     parser.add_argument("--plot", metavar="PNG", help="with --table: plot the runs to this file")
 
 
@@ -310,7 +337,7 @@ def run(args: argparse.Namespace) -> int:
             return 2
     stab = _stabilizer(args.stabilizer, p)
     if args.table:
-        return _table(laws, p, limits, stab, args.plot)
+        return _table(laws, p, limits, stab, args.plot, args.catch_voltage)
     if args.trials < 1 or not 0 <= args.spread < 1:
         print("--trials must be >= 1 and --spread in [0, 1)")
         return 2
@@ -324,7 +351,8 @@ def run(args: argparse.Namespace) -> int:
         X0[:, 1] = math.pi + rng.uniform(-0.2, 0.2, N)
         measure = None if args.no_quantize else Encoders(2e-3)
         t0 = time.perf_counter()
-        r = swing_and_catch(make_swingup(name, p), stab, X0, plant_p, limits=limits, measure=measure)
+        r = swing_and_catch(make_swingup(name, p), stab, X0, plant_p, limits=limits, measure=measure,
+                            catch_voltage=args.catch_voltage)
         el = time.perf_counter() - t0
         fails = r.failures(math.radians(1.0), 0.4)
         ok = sum(f is None for f in fails)
@@ -341,7 +369,7 @@ def run(args: argparse.Namespace) -> int:
     return 0 if total_ok == len(laws) * args.trials else 1
 
 
-def _table(laws: list[str], p: Any, limits: Any, stab: Callable, plot: str | None) -> int:
+def _table(laws: list[str], p: Any, limits: Any, stab: Callable, plot: str | None, catch_voltage: float) -> int:
     from sip_control.swingup import make_swingup
 
     print("| law | time to catch (s) | abs(x) max (m) | abs(Vm) max (V) | Ep at catch (J) | "
@@ -352,7 +380,7 @@ def _table(laws: list[str], p: Any, limits: Any, stab: Callable, plot: str | Non
     for name in laws:
         law = make_swingup(name, p)
         X0 = np.array([[0.0, math.pi, 0.0, 0.0]])
-        r = swing_and_catch(law, stab, X0, p, limits=limits, keep_log=plot is not None)
+        r = swing_and_catch(law, stab, X0, p, limits=limits, keep_log=plot is not None, catch_voltage=catch_voltage)
         runs[name] = r
         print(f"| {name} {type(law).equation} | {r.t_catch[0]:.3f} | {r.x_max[0]:.3f} | {r.V_max[0]:.2f} | "
               f"{r.E_catch[0]:+.4f} | {math.degrees(r.alpha_hold[0]):.4f} |")
