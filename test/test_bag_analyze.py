@@ -240,3 +240,22 @@ def test_analyze_recover_truncated(tmp_path):
     assert d["metrics"]["max"]["x"] == pytest.approx((n - 1) * 1e-6)
     assert "incomplete record" in res.stderr
     assert not math.isnan(d["metrics"]["Vint"])
+
+
+def test_analyze_compares_bags(tmp_path):
+    _balance_bag(tmp_path / "lqr", "mcap")
+    K = 1000
+    t = 0.002 * np.arange(K)
+    X = np.zeros((K, 4))
+    X[:, 0] = 0.123
+    write_run_bag(tmp_path / "ps", t, X, np.full(K, 0.5), storage="sqlite3")
+    res = sip_analyze(tmp_path / "lqr", tmp_path / "ps", "--json", "--label", "LQR", "--plot", tmp_path / "fig")
+    assert res.returncode == 0, res.stderr
+    a, b = json.loads(res.stdout)
+    assert (a["label"], b["label"]) == ("LQR", "ps")
+    assert a["window"]["label"] == "balance" and b["window"]["label"] == "all (no mode topic)"
+    assert b["metrics"]["max"]["x"] == pytest.approx(0.123)
+    assert b["metrics"]["Vavg"] == pytest.approx(0.5)
+    assert (tmp_path / "fig" / "states.png").stat().st_size > 10_000
+    res = sip_analyze(tmp_path / "lqr", tmp_path / "missing")
+    assert res.returncode == 1 and "missing: no such file" in res.stderr and res.stdout == ""

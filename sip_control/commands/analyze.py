@@ -1,16 +1,25 @@
-"""``sip analyze BAG``: Tables 3.1-3.4, swing-up, modes and faults of a recorded run."""
+"""``sip analyze BAG [BAG ...]``: Tables 3.1-3.4, swing-up, modes and faults of recorded runs.
+
+With several bags (say, LQR against the power-series law), each run is
+reported in turn (``--json``: a list) and the plots overlay the runs as the
+seed's figures do.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
-HELP = "metrics (Tables 3.1-3.4), swing-up, modes and faults of a recorded bag; plots as PNG"
+HELP = "metrics (Tables 3.1-3.4), swing-up, modes and faults of recorded bags; plots as PNG"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("bag", help="bag directory (the recorder's, or ros2 bag record's; mcap or sqlite3)")
+    p.add_argument(
+        "bags", nargs="+", metavar="BAG",
+        help="bag directory (the recorder's, or ros2 bag record's; mcap or sqlite3); several to compare",
+    )
     p.add_argument(
         "--window",
         default="balance",
@@ -19,6 +28,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the report as JSON (SI units)")
     p.add_argument("--plot", metavar="DIR", help="write states.png and control.png into DIR")
+    p.add_argument(
+        "--label", action="append", default=[],
+        help="legend label of a bag, in the order of the bags (default: the bag's directory name)",
+    )
     p.add_argument(
         "--recover",
         action="store_true",
@@ -34,33 +47,56 @@ def _fail(msg: str) -> int:
 def run(args: argparse.Namespace) -> int:
     from msg_adapters.bag import BagError, read_run
     from sip_control.analysis import analyze_run, parse_window
-    from sip_plant.params import ParameterError
+    from sip_plant.params import ParameterError, load_limits, load_params
 
     try:
         parse_window(args.window)
     except ValueError as e:
         return _fail(str(e))
+    if len(args.label) > len(args.bags):
+        return _fail(f"{len(args.label)} labels for {len(args.bags)} bag(s)")
+    labels = args.label + [Path(b).name or str(b) for b in args.bags[len(args.label):]]
     try:
-        r = read_run(args.bag, recover=args.recover)
-        report = analyze_run(r, args.window)
-    except (BagError, ValueError, ParameterError, FileNotFoundError) as e:
-        return _fail(str(e))
-    if args.plot:
-        from sip_control.analysis.plots import plot_run
-
+        p, track = load_params(), load_limits().track
+    except (ParameterError, FileNotFoundError) as e:
+        return _fail(f"configuration: {e}")
+    runs, reports = [], []
+    for bag in args.bags:
         try:
-            files = plot_run(r, args.plot, (report.metrics.t0, report.metrics.t1))
+            r = read_run(bag, recover=args.recover)
+            reports.append(analyze_run(r, args.window, p, track))
+        except (BagError, ValueError) as e:
+            return _fail(str(e))
+        runs.append(r)
+    files = []
+    if args.plot:
+        from sip_control.analysis.plots import plot_control, plot_states
+
+        out = Path(args.plot)
+        window = (reports[0].metrics.t0, reports[0].metrics.t1)
+        pairs = list(zip(labels, runs, strict=True))
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            files = [plot_states(pairs, out / "states.png", window), plot_control(pairs, out / "control.png", window)]
         except OSError as e:
-            return _fail(f"cannot write plots to {args.plot}: {e}")
+            return _fail(f"cannot write plots to {out}: {e}")
     if args.json:
-        d = report.to_dict()
-        if args.plot:
-            d["plots"] = [str(f) for f in files]
-        print(json.dumps(d, indent=2))
-        for w in report.warnings:  # the table lists them itself
-            print(f"sip analyze: warning: {w}", file=sys.stderr)
+        docs = [{"bag": str(b), "label": lab, **rep.to_dict()}
+                for b, lab, rep in zip(args.bags, labels, reports, strict=True)]
+        doc = docs[0] if len(docs) == 1 else docs
+        if files:
+            for d in docs:
+                d["plots"] = [str(f) for f in files]
+        print(json.dumps(doc, indent=2))
+        for lab, rep in zip(labels, reports, strict=True):
+            for w in rep.warnings:  # the table lists them itself
+                print(f"sip analyze: warning: {lab}: {w}" if len(reports) > 1 else f"sip analyze: warning: {w}",
+                      file=sys.stderr)
     else:
-        print(report.format_table())
-        if args.plot:
+        for i, (b, rep) in enumerate(zip(args.bags, reports, strict=True)):
+            if len(reports) > 1:
+                print(("\n" if i else "") + f"== {labels[i]} ({b})")
+            print(rep.format_table())
+        if files:
             print("plots: " + ", ".join(str(f) for f in files))
     return 0
