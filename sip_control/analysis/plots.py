@@ -73,7 +73,10 @@ def plot_states(
         _window(ax, window, t_first)
         for label, run in runs:
             y = run.X[:, i] * k
-            ax.plot(run.t - run.t[0], y, lw=0.9, label=f"{label}: |·|max = {np.abs(y).max():.4g} {unit}")
+            line = y.copy()
+            if i == 1:  # no vertical strokes where the angle wraps at +-180 deg
+                line[1:][np.abs(np.diff(run.X[:, 1])) > math.pi] = np.nan
+            ax.plot(run.t - run.t[0], line, lw=0.9, label=f"{label}: |·|max = {np.abs(y).max():.4g} {unit}")
         ax.set_ylabel(ylabel)
         ax.grid(True, lw=0.3)
         ax.legend(fontsize=7, loc="upper right")
