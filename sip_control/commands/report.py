@@ -146,6 +146,45 @@ def section_maps(fig_dir: Path, n: int, quick: bool) -> tuple[str, dict]:
     return "\n".join(out_lines), data
 
 
+def section_experiments(work: Path, quick: bool) -> tuple[str, dict]:
+    """Tables 3.1-3.4 from node-graph runs with realistic sensing (sections 3.5.1-3.5.3)."""
+    from sip_control.experiments import DURATION, EXPERIMENTS, SEED, SENSING, run_experiment
+
+    exps = [e for e in EXPERIMENTS if e.key in ("t31_3_power_series", "t34_lqr")] if quick else EXPERIMENTS
+    results = {}
+    for e in exps:
+        print(f"  experiment {e.key} ...", file=sys.stderr)
+        results[e.key] = run_experiment(e, work / "experiments")
+    cols = [("x", "mm"), ("a", "°"), ("xd", "mm/s"), ("ad", "°/s"), ("xa", "mm"), ("aa", "°"), ("xda", "mm/s"),
+            ("ada", "°/s"), ("V", "V"), ("Va", "V"), ("Vi", "V s")]
+    names = {"x": "\\|x\\|max", "a": "\\|α\\|max", "xd": "\\|ẋ\\|max", "ad": "\\|α̇\\|max",
+             "xa": "\\|x\\|avg", "aa": "\\|α\\|avg", "xda": "\\|ẋ\\|avg", "ada": "\\|α̇\\|avg",
+             "V": "Vmax", "Va": "\\|Vm\\|avg", "Vi": "∫\\|Vm\\|dt"}
+
+    def cell(v) -> str:
+        return "—" if v is None else (f"{v:.3g}" if abs(v) < 100 else f"{v:.1f}")
+
+    lines = [
+        "| table | law | Q | R | pulse | " + " | ".join(f"{names[c]} ({u})" for c, u in cols) + " |",
+        "|---|---|---|---|---|" + "---|" * len(cols),
+    ]
+    for e in exps:
+        r, s = results[e.key], SEED.get(e.key, {})
+        head = f"| {e.table} | {e.method} | diag{e.Q} | {e.R:g} | {'1.5°' if e.pulse else '—'} |"
+        lines.append(head + " ".join(f" {cell(r[c])} |" for c, _ in cols))
+        lines.append("| | *seed* | | | |" + " ".join(f" *{cell(s.get(c))}* |" for c, _ in cols))
+    text = (
+        f"Each row: a {DURATION:g} s lockstep run of the node graph from upright at rest, the plant with "
+        f"encoder quantization (MODEL.md), rates by a filtered difference at {SENSING['sensing_cutoff']:g} Hz, "
+        f"{SENSING['sensing_noise']:g} counts of extra noise and {SENSING['coulomb']:g} N of Coulomb friction on "
+        "the cart (our assumptions; the seed's apparatus is not characterized in the surviving text), recorded "
+        "by the recorder and analysed over the whole run; the pulse adds 1.5° to the angle at t = 5 s. "
+        "The italic rows are the seed's experimental figures (— where the extracted text lost them).\n\n"
+        + "\n".join(lines)
+    )
+    return text, results
+
+
 def section_calibration(fig_dir: Path, work: Path) -> tuple[str, dict]:
     """sip calibrate on a simulated excitation bag with known parameters."""
     bag = work / "calibration_bag"
@@ -184,6 +223,9 @@ def run(args: argparse.Namespace) -> int:
     if "maps" not in skip:
         print("maps of Figs. 3.4-3.6 ...", file=sys.stderr)
         parts["maps"], data["maps"] = section_maps(fig_dir, n, args.quick)
+    if "experiments" not in skip:
+        print("experiments of Tables 3.1-3.4 (node graph, lockstep) ...", file=sys.stderr)
+        parts["experiments"], data["experiments"] = section_experiments(work, args.quick)
     if "calibration" not in skip:
         print("calibration ...", file=sys.stderr)
         parts["calibration"], data["calibration"] = section_calibration(fig_dir, work)
@@ -224,6 +266,13 @@ def render(parts: dict[str, str], data: dict, seconds: float, args: argparse.Nam
             "seed's), ±10 V, track not enforced, same criterion as above. Blue: LQR; red: power series.",
             "",
             parts["maps"],
+        ]
+    if "experiments" in parts:
+        doc += [
+            "## Stabilization and disturbance experiments (Tables 3.1–3.4)",
+            "",
+            parts["experiments"],
+            "",
         ]
     if "calibration" in parts:
         doc += [

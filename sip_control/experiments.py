@@ -1,0 +1,155 @@
+"""The stabilization and disturbance experiments of sections 3.5.1-3.5.3, on the simulated plant.
+
+Each experiment runs the node graph in lockstep (plant, stabilizer,
+supervisor and recorder as separate processes, :func:`run_graph`) for 30 s
+with the plant's realistic sensing on: positions quantized to encoder counts
+with a little noise, rates from a filtered difference of the counts, as the
+hardware bridge measures them (:mod:`sip_plant.sensing`), and a small dry
+friction on the cart that the controllers' model lacks. The recorded bag is
+then analysed as ``sip analyze`` does, into the rows of Tables 3.1-3.4.
+
+The seed's figures come from the real apparatus; ours from a simulation
+whose unmodelled effects (noise, friction) are assumptions, stated in
+:data:`SENSING`. They are reported side by side, not fitted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["Experiment", "EXPERIMENTS", "SENSING", "SEED", "run_experiment"]
+
+#: What the simulated plant adds to the model (our assumptions, not the seed's).
+SENSING = {
+    "sensing_cutoff": 8.0,  # Hz: differentiating filter of the rates (about 50 rad/s)
+    "sensing_noise": 0.0,  # counts of position noise before quantization (quantization alone)
+    "coulomb": 0.05,  # N of dry friction on the cart
+}
+DURATION = 30.0  # s, the seed's window for the integral of |Vm| (Tables 3.2-3.3)
+PULSE = math.radians(1.5)  # the 1.5 deg pulse of section 3.5.3
+PULSE_AT = 5.0  # s
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One run of Tables 3.1-3.4.
+
+    Attributes
+    ----------
+    key : str
+        Short name, used for the bag directory.
+    table : str
+        Which seed table the row belongs to.
+    method : str
+        Stabilizer (a method of :mod:`sip_control.stabilizers`).
+    Q : tuple of float
+        Diagonal of Q.
+    R : float
+    pulse : bool
+        Apply the 1.5 deg angular pulse at ``PULSE_AT``.
+    """
+
+    key: str
+    table: str
+    method: str
+    Q: tuple[float, ...]
+    R: float
+    pulse: bool = False
+    Q2: tuple[float, ...] | None = field(default=None)
+
+
+PAIRS = {
+    "1": ((0.75, 4.0, 0.0, 0.0), 0.0003),
+    "2": ((5.0, 50.0, 0.0, 0.0), 0.002),
+    "3": ((800.0, 150.0, 1.0, 1.0), 0.1),
+}
+
+EXPERIMENTS = [
+    *(Experiment(f"t31_{k}_{m}", "3.1", m, *PAIRS[k]) for k in PAIRS for m in ("power_series", "lqr")),
+    Experiment("t33_state_q", "3.3", "power_series_state_q", *PAIRS["3"]),
+    *(Experiment(f"t34_{m}", "3.4", m, *PAIRS["3"], pulse=True)
+      for m in ("power_series_state_q", "power_series", "lqr")),
+]
+
+# The seed's experimental figures: |x|, |alpha|, |xdot|, |alphadot| max and
+# average (mm, deg, mm/s, deg/s), Vmax, |Vm| average, integral of |Vm| over
+# 0-30 s (V, V, V s); None where the extracted text lost the number.
+SEED: dict[str, dict[str, float | None]] = {
+    "t31_1_power_series": dict(x=2.25, a=0.176, xd=47.43, ad=5.84, xa=1.17, aa=5.82e-2, xda=4.97, ada=0.702,
+                               V=1.9, Va=0.328, Vi=9.85),
+    "t31_1_lqr": dict(x=4.71, a=0.264, xd=44.97, ad=6.63, xa=1.26, aa=3.67e-2, xda=5.79, ada=0.931,
+                      V=2.23, Va=0.38, Vi=11.26),
+    "t31_2_power_series": dict(x=1.68, a=8.79e-2, xd=24.4, ad=3.46, xa=0.44, aa=2.24e-2, xda=4.31, ada=0.71,
+                               V=1.77, Va=0.32, Vi=9.57),
+    "t31_2_lqr": dict(x=2.16, a=0.176, xd=47.8, ad=5.43, xa=0.697, aa=3.62e-2, xda=5.62, ada=0.83,
+                      V=2.11, Va=0.37, Vi=11.2),
+    "t31_3_power_series": dict(x=3.8, a=0.35, xd=67.3, ad=10.73, xa=0.775, aa=5.08e-2, xda=7.35, ada=1.1,
+                               V=2.9, Va=0.41, Vi=12.33),
+    "t31_3_lqr": dict(x=3.19, a=0.264, xd=60.6, ad=9.19, xa=0.973, aa=6.68e-2, xda=6.82, ada=0.99,
+                      V=2.59, Va=0.392, Vi=11.77),
+    "t33_state_q": dict(x=3.05, a=0.176, xd=28.64, ad=3.53, xa=0.579, aa=2.67e-2, xda=4.53, ada=0.765,
+                        V=1.82, Va=0.358, Vi=10.73),
+    "t34_power_series_state_q": dict(x=12.1, a=1.5, xd=183.7, ad=25.4, V=7.65),
+    "t34_power_series": dict(x=11.24, a=1.76, xd=197.4, ad=28.0, V=8.81),
+    "t34_lqr": dict(x=11.43, a=1.85, xd=181.3, ad=26.1, V=None),
+}
+
+
+def graph_options(e: Experiment, bag: Path, log_dir: Path | None = None):
+    """The :class:`~sip_control.commands.launch.GraphOptions` of an experiment."""
+    from sip_control.commands.launch import GraphOptions
+
+    def arr(v) -> str:
+        return "[" + ",".join(repr(float(z)) for z in v) + "]"
+
+    plant = ["-p", "sensing:=true"] + [a for k, v in SENSING.items() for a in ("-p", f"{k}:={v!r}")]
+    if e.pulse:
+        plant += ["-p", f"disturbance_schedule:=[{PULSE_AT!r},{PULSE!r}]", "-p", "disturbance_kind:=angle"]
+    stab = ["-p", f"Q:={arr(e.Q)}", "-p", f"R:={e.R!r}"]
+    if e.Q2 is not None:
+        stab += ["-p", f"Q2:={arr(e.Q2)}"]
+    return GraphOptions(
+        clock="lockstep",
+        duration=DURATION,
+        initial_state=[0.0, 0.0, 0.0, 0.0],
+        record=True,
+        bag=str(bag),
+        method=e.method,
+        log_dir=str(log_dir) if log_dir else None,
+        extra={"plant_sim": plant, "stabilizer": stab},
+    )
+
+
+def run_experiment(e: Experiment, work: Path) -> dict:
+    """Run one experiment through the node graph and analyse its bag.
+
+    Returns
+    -------
+    dict
+        The metrics in the seed's units (keys as in :data:`SEED`), plus
+        ``faults`` and ``bag``.
+    """
+    import shutil
+
+    from msg_adapters.bag import read_run
+    from sip_control.analysis.run import window_metrics
+    from sip_control.commands.launch import run_graph
+
+    bag = work / e.key
+    if bag.exists():
+        shutil.rmtree(bag)
+    status, exits, _ = run_graph(graph_options(e, bag, work / f"{e.key}_logs"), wall_limit=20 * DURATION)
+    if status != 0:
+        raise RuntimeError(f"experiment {e.key}: the node graph failed: {exits}")
+    run = read_run(bag)
+    Vm = run.applied.hold(run.t)
+    m = window_metrics(run.t, run.X, Vm)
+    deg = 180 / math.pi
+    scale = {"x": 1e3, "alpha": deg, "xdot": 1e3, "alphadot": deg}
+    short = {"x": "x", "alpha": "a", "xdot": "xd", "alphadot": "ad"}
+    out: dict = {short[n]: scale[n] * m.max[n] for n in scale}
+    out.update({short[n] + "a": scale[n] * m.avg[n] for n in scale})
+    out.update(V=m.Vmax, Va=m.Vavg, Vi=m.Vint, faults=len(run.faults), bag=str(bag))
+    return out
