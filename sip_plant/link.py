@@ -221,6 +221,9 @@ class HostLink:
         if self.phase == "streaming" and now - self.last_state_time > self.state_timeout:
             self.phase = "stale"
             self.timeouts += 1
+            # a new HELLO resets the device's session (motor off): send it only
+            # if the silence lasts hello_retry longer, not after a host hiccup
+            self._last_hello = now
         retry = self.hello_retry * (10 if self.phase == "version_mismatch" else 1)
         if self.phase in ("handshake", "stale", "version_mismatch") and now - self._last_hello >= retry:
             return self._hello(now)

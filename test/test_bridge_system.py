@@ -9,6 +9,8 @@ The loop runs at 250 Hz, the supervisor's stale-state timeout (and the
 bridge's) is 0.25 s instead of 0.05 s (0.1 s) and its controller timeout 1 s:
 the emulator is a Python process sharing a loaded two-core machine with the
 nodes, and its state frames then come with gaps longer than a real board's.
+For the same reason the emulator runs at a higher priority (``--nice -10``,
+where permitted): a real board does not share the host's processor.
 """
 
 from __future__ import annotations
@@ -83,7 +85,7 @@ def _start(ros_env, tmp_path, alpha0_deg: float = 3.0):
     link = str(tmp_path / "board")
     emu = subprocess.Popen(
         [sys.executable, "-m", "sip_control.cli", "emulate", "--port-link", link, "--alpha0", str(alpha0_deg),
-         "--hold", "1000", "--record", str(tmp_path / "emulator.npz"), "--log-period", "0"],
+         "--hold", "1000", "--record", str(tmp_path / "emulator.npz"), "--log-period", "0", "--nice", "-10"],
         cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True,
     )

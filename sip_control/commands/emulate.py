@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import threading
@@ -25,6 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until Ctrl-C)")
     p.add_argument("--log-period", type=float, default=1.0, help="seconds between log lines (0: none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
+    p.add_argument("--nice", type=int, default=0, metavar="N",
+                   help="change the process priority by N (negative: ahead of the host's processes, as a "
+                        "real board is; needs the privilege)")
     f = p.add_argument_group("fault injection")
     f.add_argument("--drop", type=float, default=0.0, metavar="P", help="drop each state frame with probability P")
     f.add_argument("--corrupt", type=float, default=0.0, metavar="P",
@@ -63,6 +67,12 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, ParameterError, OSError) as e:
         print(f"sip emulate: {e}", file=sys.stderr)
         return 2
+    if args.nice:
+        try:
+            os.nice(args.nice)
+        except OSError as e:
+            print(f"sip emulate: cannot change the priority by {args.nice}: {e}; running at normal priority",
+                  file=sys.stderr)
     stop = threading.Event()
 
     def toggle_silent(*_: object) -> None:
