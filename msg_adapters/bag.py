@@ -355,6 +355,7 @@ def write_run_bag(
     stabilizer: Any = None,
     swingup: Any = None,
     modes: Iterable[tuple[float, str]] = (),
+    disturbances: Iterable[tuple[float, float]] = (),
     storage: str = "mcap",
     version: int = 9,
 ) -> Path:
@@ -376,6 +377,8 @@ def write_run_bag(
         Motor force ``Fc`` (N): JointState effort ``[Fc, 0]``; empty if None.
     stabilizer, swingup : array_like, shape (K,), optional
         The controllers' voltages (V).
+    disturbances : iterable of (t, float)
+        ``/sip/disturbance`` values at sim time t (s).
     modes : iterable of (t, str)
         Mode changes, ``/sip/mode``, at sim time t (s).
     storage : {'mcap', 'sqlite3'}
@@ -403,6 +406,7 @@ def write_run_bag(
     }
     Fc = _as_series(effort, K, "effort")
     modes = sorted(modes, key=lambda m: m[0])
+    dists = sorted(disturbances, key=lambda d: d[0])
     stamps = np.round(t * 1e9).astype(np.int64)
     with BagWriter(path, storage=storage, version=version) as w:
         w.add_topic("/sip/joint_states", JOINT_STATE, [default_qos("/sip/joint_states")])
@@ -411,12 +415,17 @@ def write_run_bag(
                 w.add_topic(topic, FLOAT64, [default_qos(topic)])
         if modes:
             w.add_topic("/sip/mode", STRING, [default_qos("/sip/mode")])
-        mi = 0
+        if dists:
+            w.add_topic("/sip/disturbance", FLOAT64, [default_qos("/sip/disturbance")])
+        mi = di = 0
         for k in range(K):
             ns = int(stamps[k])
             while mi < len(modes) and modes[mi][0] <= t[k]:
                 w.write("/sip/mode", ns, string_bytes(modes[mi][1]))
                 mi += 1
+            while di < len(dists) and dists[di][0] <= t[k]:
+                w.write("/sip/disturbance", ns, float64_bytes(dists[di][1]))
+                di += 1
             w.write("/sip/joint_states", ns, joint_state_bytes(t[k], X[k], None if Fc is None else (Fc[k], 0.0)))
             for j, (topic, v) in enumerate(series.items()):
                 if v is not None:

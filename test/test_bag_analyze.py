@@ -100,7 +100,8 @@ def _balance_bag(path: Path, storage: str = "mcap") -> tuple[np.ndarray, np.ndar
     X = rng.normal(size=(K, 4)) * [0.01, 0.02, 0.05, 0.2]
     Vm = rng.normal(size=K)
     modes = [(0.0, "idle"), (t[500], "balance"), (t[1500], "idle")]
-    write_run_bag(path, t, X, Vm, applied=np.clip(Vm, -1.5, 1.5), modes=modes, storage=storage)
+    write_run_bag(path, t, X, Vm, applied=np.clip(Vm, -1.5, 1.5), modes=modes, storage=storage,
+                  disturbances=[(t[800], 0.026)])
     return t, X, np.clip(Vm, -1.5, 1.5)
 
 
@@ -133,12 +134,14 @@ def test_analyze_command_json_table_and_plots(tmp_path, storage):
     assert d["metrics"]["Vint"] == pytest.approx(direct.Vint)
     assert d["storage"] == storage
     assert [p["mode"] for p in d["phases"]] == ["idle", "balance", "idle"]
+    assert d["disturbances"] == [{"t": pytest.approx(1.6), "value": 0.026}]
     for name in ("states.png", "control.png"):
         data = (tmp_path / "plots" / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
     res = sip_analyze(tmp_path / "b", "--window", "all")
     assert res.returncode == 0, res.stderr
     assert "window: all" in res.stdout and "|alpha|" in res.stdout
+    assert "disturbances (/sip/disturbance): 0.026 at 1.600 s" in res.stdout
     x_all_mm = np.abs(X[:, 0]).max() * 1e3
     assert f"{x_all_mm:.4g}" in res.stdout
 

@@ -309,6 +309,7 @@ class RunReport:
     recovered: bool
     warnings: list[str] = field(default_factory=list)
     t_start: float = 0.0
+    disturbances: list[tuple[float, float]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready, SI units; times relative to the first state (s)."""
@@ -331,6 +332,7 @@ class RunReport:
             "swingup": sw,
             "phases": [{"mode": p.mode, "t0": rel(p.t0), "t1": rel(p.t1)} for p in self.phases],
             "faults": [{**f, "t": rel(f["t"])} for f in self.faults],
+            "disturbances": [{"t": rel(t), "value": v} for t, v in self.disturbances],
             "counts": self.counts,
             "undecodable": self.undecodable,
             "storage": self.storage,
@@ -370,6 +372,9 @@ class RunReport:
                 f"|x|max {sw.x_max * 1e3:.4g} mm; energy {sw.E_start:.4g} J at start, {sw.E_catch:.4g} J at catch"
             )
         lines.append("modes: " + (", ".join(f"{p.mode} at {p.t0 - s:.3f} s" for p in self.phases) or "none recorded"))
+        if self.disturbances:
+            lines.append("disturbances (/sip/disturbance): " + ", ".join(
+                f"{v:.4g} at {t - s:.3f} s" for t, v in self.disturbances))
         if self.faults:
             lines.append("faults:")
             lines += [f"  {f['t'] - s:.3f} s  {f['name']}: {f['message']}" for f in self.faults]
@@ -436,4 +441,5 @@ def analyze_run(
         recovered=run.recovered,
         warnings=list(run.warnings),
         t_start=float(t[0]),
+        disturbances=[(float(a), float(b)) for a, b in zip(run.disturbance.t, run.disturbance.value, strict=True)],
     )
