@@ -50,7 +50,7 @@ def test_lockstep_graph_equals_simulation(ros_env, tmp_path):
     np.testing.assert_allclose(run.command.value, np.clip(ref.u, -limits.voltage, limits.voltage), rtol=0,
                                atol=1e-9)
     np.testing.assert_allclose(run.applied.value, ref.Vm, rtol=0, atol=1e-9)
-    assert [m for _, m in run.modes][-1] == "balance"
+    assert [m for _, m in run.modes] == ["idle", "balance", "idle"]  # idle: the plant finished
     assert not run.faults
     # it did stabilize: the trajectory is not trivially equal
     assert abs(ref.X[-1, 1]) < math.radians(0.5) < ALPHA0

@@ -93,9 +93,13 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
     dict
         ``{node: argv}``.
     """
-    from sip_plant.params import config_path
+    from sip_plant.params import config_path, load_limits, load_params
 
     params = str(Path(o.params) if o.params else config_path())
+    if not Path(params).is_file():
+        raise ValueError(f"params file {params} not found")
+    load_params(params)  # a broken file is reported here, before any node starts
+    load_limits(params)
     nodes = [n for n in NODES if n not in OPTIONAL or available(n)]
     if o.plant == "bridge" and (not o.port or o.clock == "lockstep"):
         raise ValueError("--plant bridge needs --port and runs in real time only")

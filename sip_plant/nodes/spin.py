@@ -7,7 +7,10 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
+
+RCLError = rclpy_implementation.RCLError
 
 __all__ = ["spin_node"]
 
@@ -31,7 +34,11 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
     int
         Exit status: 0 after a clean shutdown, 2 for a configuration error.
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RCLError as e:  # e.g. a params file rcl cannot parse
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     node = None
     status = 0
     try:
