@@ -6,6 +6,7 @@ import sys
 from collections.abc import Callable
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
@@ -46,7 +47,7 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as e:
+    except (ValueError, ParameterException) as e:  # e.g. a value of the wrong type in the params file
         print(f"error: {e}", file=sys.stderr)
         status = 2
     finally:
