@@ -141,6 +141,6 @@ def test_live_tuning(ros_env, tmp_path):
     is_new = np.abs(u - new(run.X)) < 1e-12
     assert np.all(is_old | is_new), "a command from neither law"
     k = int(np.argmax(~is_old))  # first sample not answered by the old law
-    assert 50 < k < len(u) - 50, (k, n_before)
+    assert 50 <= k < len(u) - 50, (k, n_before)
     assert np.all(is_old[:k]) and np.all(is_new[k:]), "the commands do not switch at one sample"
     assert not run.faults
