@@ -38,7 +38,7 @@ __all__ = ["Faults", "Device", "Emulator", "CART_RESOLUTION", "PENDULUM_RESOLUTI
 
 DEFAULT_WATCHDOG_MS = 100
 DEFAULT_PERIOD_US = 2000
-_MAX_CATCH_UP = 50  # state periods integrated at most in one step when late
+_MAX_CATCH_UP = 0.5  # s of missed periods integrated at most in one step when late
 
 
 @dataclass
@@ -346,7 +346,7 @@ class Device:
         # Each elapsed period is integrated with the voltage decided at its
         # start, at its own time: a late wake-up of the emulator delays the
         # frames, not the physics or the watchdog.
-        m = min(n, _MAX_CATCH_UP)
+        m = min(n, max(1, int(_MAX_CATCH_UP / self.period)))
         t = self._t_plant + (n - m) * self.period
         for _ in range(m):
             self._apply(t)

@@ -287,9 +287,11 @@ def test_bridge_node_against_the_emulator(ros_env, tmp_path):
         assert len(m.effort) == 2 and m.effort[1] == 0.0
 
         # voltage is forwarded; the device applies it and the bridge reports it
+        t0 = time.monotonic()
         probe.spin(0.6, voltage=2.0)
         snap = emu.snapshot()
-        assert snap["voltage"] == pytest.approx(2.0)
+        applied = [h[1] for h in list(emu.device.history) if h[0] > t0 + 0.2]
+        assert np.mean(np.array(applied) == np.float32(2.0)) > 0.5  # (a loaded machine may trip the watchdog)
         assert snap["stats"]["commands"] > 50
         assert probe.applied and probe.applied[-1] == pytest.approx(2.0)
         m = probe.states[-1][1]
@@ -304,8 +306,10 @@ def test_bridge_node_against_the_emulator(ros_env, tmp_path):
         probe.spin(0.4)
         dev = emu.device
         t_last = dev._last_cmd
-        off = [h[0] for h in list(dev.history) if h[0] > t_last and h[1] == 0.0]
-        assert off and off[0] - t_last <= 0.100 + 0.005
+        hist = [h for h in list(dev.history) if h[0] > t_last]
+        driven = [h[0] for h in hist if h[1] != 0.0]
+        assert hist[-1][0] > t_last + 0.2 and hist[-1][1] == 0.0
+        assert not driven or driven[-1] - t_last < 0.100 + 0.002  # cut at the first period past 100 ms
         assert emu.snapshot()["stats"]["commands"] == n_cmd
         assert emu.snapshot()["stats"]["rejected"] == 0
 

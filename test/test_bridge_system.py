@@ -162,10 +162,9 @@ def test_balances_through_the_bridge_and_the_motor_stops_when_the_supervisor_die
     # after the kill: voltage 0 within the watchdog time of the last command
     after = t > t_kill
     t_last = t_cmd[after].max()
-    off = t[after & (t > t_last) & (V == 0.0)]
-    assert off.size, "motor still driven after the supervisor died"
-    assert off[0] - t_last <= 0.100 + 1 / RATE + 1e-3  # at the first period past the watchdog time
-    assert np.all(V[t > t_last + 0.100 + 1 / RATE + 1e-3] == 0.0)
+    assert t[-1] > t_last + 0.3 and V[-1] == 0.0, "motor still driven after the supervisor died"
+    driven = t[after & (t > t_last) & (V != 0.0)]
+    assert driven.size == 0 or driven[-1] - t_last < 0.100 + 1e-3  # cut at the first period past 100 ms
     for name in ("plant_bridge", "stabilizer", "emulator"):
         assert "Traceback" not in logs[name], logs[name]
 

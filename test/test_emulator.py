@@ -243,9 +243,11 @@ def test_pty_watchdog_stops_the_motor_when_commands_stop(emulator):
         assert emulator.snapshot()["voltage"] == 2.5
         t_stop = time.monotonic()
         _read_for(port, dec, 0.3)
-    off = [h[0] for h in list(emulator.device.history) if h[0] > t_stop and h[1] == 0.0]
-    assert off, "the motor was never cut"
-    assert off[0] - t_stop <= 0.100 + 0.010
+    hist = [h for h in list(emulator.device.history) if h[0] > t_stop]
+    assert hist[-1][1] == 0.0, "the motor was never cut"
+    t_last = hist[0][5]  # the last command the device received
+    driven = [h[0] for h in hist if h[1] != 0.0]
+    assert not driven or driven[-1] - t_last < 0.100 + 0.002  # cut at the first period past 100 ms
     assert emulator.snapshot()["status"] & pr.Status.WATCHDOG
 
 
