@@ -1,7 +1,7 @@
 """``sip demo``: the whole system in real time on the simulated plant, recorded, summarized.
 
-``sip launch --clock realtime`` with a duration (default 10 s from
-alpha = 10 deg), recording a bag when the recorder is installed; then the
+``sip launch --clock realtime`` with a duration (default 20 s from hanging
+at rest: the swing-up, the catch and balance), recording a bag when the recorder is installed; then the
 bag is read back and the run summarized: time, largest angle and cart
 excursion, the voltages, the modes the supervisor went through, the faults,
 the message counts, and the loop's latency figures.
@@ -22,7 +22,7 @@ HELP = "run the full system in real time on the simulated plant, record it and s
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     launch.add_arguments(parser)
-    parser.set_defaults(duration=10.0)
+    parser.set_defaults(duration=20.0, initial_state=[0.0, math.pi, 0.0, 0.0])
 
 
 def summarize(bag: Path) -> list[str]:
