@@ -38,6 +38,16 @@ plant waits). When the simulated plant reports on ``/diagnostics`` that its
 run is over (status ``sip/plant_sim``, message ``finished``), the supervisor
 goes to ``idle`` instead of faulting on the silence that follows.
 
+Bad states and a second commander
+---------------------------------
+A JointState that cannot be decoded (names, lengths) is dropped and counted
+(``dropped``); one whose ``header.stamp`` is older than the last accepted
+state's (out of order) or, in real time, older than ``state_timeout`` on
+arrival (late) is dropped and counted too (``out_of_order``, ``late``); a
+NaN or infinite value is a fault. The supervisor must be the only publisher
+of ``/sip/voltage``: when the graph shows another (checked every 10 ms), it
+faults (and the plant holds 0 V while there are two).
+
 Parameters: the thresholds of :class:`~sip_control.supervisor.SupervisorConfig`
 (``voltage_limit`` defaults to ``limits.voltage``, ``soft_limit`` to
 ``limits.track - 0.05``), changeable at run time; ``controller_timeout`` (s);
@@ -110,6 +120,9 @@ class SupervisorNode(Node):
         self.pending_since = 0.0
         self.answered = 0
         self.dropped = 0
+        self.out_of_order = 0
+        self.late = 0
+        self.last_stamp: float | None = None
         self.last_mode = None
 
         self.pub_u = self.create_publisher(Float64, "/sip/voltage", CONTROL_QOS)
@@ -136,6 +149,16 @@ class SupervisorNode(Node):
         if decoded is None:
             self.dropped += 1
             return
+        stamp = decoded[0]
+        if not self.lockstep and self.now() - stamp > self.sup.config.state_timeout:
+            self.late += 1
+            self.dropped += 1
+            return
+        if self.last_stamp is not None and stamp < self.last_stamp:
+            self.out_of_order += 1
+            self.dropped += 1
+            return
+        self.last_stamp = stamp
         self.n_states += 1
         self.sup.config = self.cfg.current
         self.sup.observe(self.now(), decoded[1])
@@ -187,6 +210,10 @@ class SupervisorNode(Node):
             self.publish_mode()
 
     def watch(self) -> None:
+        n = self.count_publishers("/sip/voltage")
+        if n > 1 and self.sup.mode != FAULT:
+            self.sup.fault(f"{n} publishers on /sip/voltage: another node commands the plant")
+            self.publish_mode()
         if self.pending and time.monotonic() - self.pending_since > self.controller_timeout:
             late = [c for c in self.expected() if self.count[c] < self.n_states] if self.lockstep else [
                 self.sup.active]
@@ -210,7 +237,8 @@ class SupervisorNode(Node):
 
     def publish_diagnostics(self) -> None:
         values = {"mode": self.sup.mode, "reason": self.sup.reason, "states": self.n_states,
-                  "answered": self.answered, "dropped": self.dropped,
+                  "answered": self.answered, "dropped": self.dropped, "out_of_order": self.out_of_order,
+                  "late": self.late,
                   "faults": sum(1 for t in self.sup.transitions if t[2] == FAULT)}
         values.update({f"{c}_commands": n for c, n in self.count.items()})
         level = ERROR if self.sup.mode == FAULT else OK

@@ -26,7 +26,18 @@ received on ``/sip/disturbance``; deterministic in lockstep), ``sensing``
 (publish encoder counts and filtered-difference rates, as the
 hardware bridge does, instead of the true state; ``sensing_cutoff`` Hz,
 ``sensing_noise`` counts; see :mod:`sip_plant.sensing`), ``coulomb`` (N of
-dry friction on the cart, which the controllers' model lacks).
+dry friction on the cart, which the controllers' model lacks),
+``command_timeout`` (wall s, real time; 0 = off; see Watchdog).
+
+Watchdog
+--------
+Real time: when no command arrived on ``/sip/voltage`` for
+``command_timeout`` (the supervisor died or hangs), the plant holds 0 V
+until commands come again, and reports it in ``/diagnostics``
+(``watchdog``, ``watchdog_trips``). ``/sip/voltage`` must have exactly one
+publisher (the supervisor): while more are in the graph, every command is
+ignored and 0 V held (``voltage_publishers`` in ``/diagnostics``), as the
+plant cannot tell whose command it is.
 
 Start
 -----
@@ -82,7 +93,7 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -90,7 +101,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from msg_adapters.diagnostics import OK, WARN, diagnostic_array
+from msg_adapters.diagnostics import ERROR, OK, WARN, diagnostic_array
 from msg_adapters.joint_state import sec_to_stamp, stamp_to_sec, state_to_msg
 from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
@@ -154,6 +165,10 @@ class PlantSimNode(Node):
             read_only=True)).value or []
         coulomb = self.declare_parameter("coulomb", 0.0, d(
             description="Coulomb friction on the cart, unknown to the controllers (N)", read_only=True)).value
+        self.cmd_timeout = self.declare_parameter("command_timeout", 0.1, d(
+            description="real time: hold 0 V when no command came for this long (wall s), 0 = off",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)])).value
+        self.add_on_set_parameters_callback(self.on_set)
         if self.mode not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {self.mode!r}")
         if self.dist_kind not in DISTURBANCES:
@@ -194,6 +209,10 @@ class PlantSimNode(Node):
         self.done = False
         self._settle_since = None
         self._wait_since = 0.0
+        self.t_cmd = time.monotonic()  # wall time of the last command (watchdog)
+        self.watchdog = False          # holding 0 V for want of commands
+        self.watchdog_trips = 0
+        self.n_voltage_pubs = 0        # publishers of /sip/voltage; more than one: 0 V held
 
         self.pub_state = self.create_publisher(JointState, "/sip/joint_states", CONTROL_QOS)
         self.pub_applied = self.create_publisher(Float64, "/sip/applied_voltage", CONTROL_QOS)
@@ -242,6 +261,9 @@ class PlantSimNode(Node):
 
     def on_voltage(self, msg: Float64) -> None:
         u = try_msg_to_float(msg)
+        self.t_cmd = time.monotonic()
+        if self.n_voltage_pubs > 1:
+            u = 0.0  # whose command is it? hold 0 V while a second publisher is in the graph
         if u is None:
             self.dropped += 1
         else:
@@ -296,6 +318,16 @@ class PlantSimNode(Node):
         periods = max(1, due)
         if self.K is not None:
             periods = min(periods, self.K - self.k)
+        if self.cmd_timeout > 0 and self.commands and time.monotonic() - self.t_cmd > self.cmd_timeout:
+            if not self.watchdog:
+                self.watchdog, self.watchdog_trips = True, self.watchdog_trips + 1
+                self.get_logger().error(f"watchdog: no command for {self.cmd_timeout:g} s: holding 0 V")
+                self.u = 0.0
+                self.publish_diagnostics()
+            self.u = 0.0
+        elif self.watchdog:
+            self.watchdog = False
+            self.get_logger().info("watchdog: commands again")
         if self.commands:
             self.fresh_log.append(self.fresh)
             self.fresh_log.extend([False] * (periods - 1))
@@ -310,6 +342,15 @@ class PlantSimNode(Node):
         now = time.monotonic()
         if self.done:
             return
+        n = self.count_publishers("/sip/voltage")
+        if n != self.n_voltage_pubs:
+            if n > 1:
+                self.u = 0.0
+                self.get_logger().error(f"{n} publishers on /sip/voltage (expected 1): holding 0 V")
+            elif self.n_voltage_pubs > 1:
+                self.get_logger().info(f"{n} publisher(s) on /sip/voltage again: commands accepted")
+            self.n_voltage_pubs = n
+            self.publish_diagnostics()
         if not self.started:
             ready = (self.start_subs == 0 or (
                 self.count_subscribers("/sip/joint_states") >= self.start_subs
@@ -355,8 +396,14 @@ class PlantSimNode(Node):
     def publish_diagnostics(self) -> None:
         level = WARN if (self.plant.at_stop or self.stale or self.dropped) else OK
         msg = "finished" if self.done else ("at end stop" if self.plant.at_stop else "running")
+        if self.watchdog or self.n_voltage_pubs > 1:
+            level = ERROR
+            msg = ("watchdog: no command, holding 0 V" if self.watchdog else
+                   f"{self.n_voltage_pubs} publishers on /sip/voltage, holding 0 V")
         values = {k: v for k, v in self.summary().items() if not isinstance(v, float) or math.isfinite(v)}
         values["at_stop"] = bool(self.plant.at_stop)
+        values.update(watchdog=self.watchdog, watchdog_trips=self.watchdog_trips,
+                      voltage_publishers=self.n_voltage_pubs)
         self.pub_diag.publish(diagnostic_array(self.t_k(), "sip/plant_sim", level, msg, values))
 
     def finish(self) -> None:
@@ -379,6 +426,21 @@ class PlantSimNode(Node):
         if self.stats_file:
             with open(self.stats_file, "w") as fh:
                 json.dump(s, fh, indent=1)
+
+
+    def on_set(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a change of ``disturbance_kind`` or ``command_timeout``; apply it or refuse with the reason."""
+        kind, timeout = self.dist_kind, self.cmd_timeout
+        for p in params:
+            if p.name == "disturbance_kind":
+                if p.value not in DISTURBANCES:
+                    return SetParametersResult(successful=False, reason=(
+                        f"disturbance_kind must be one of {tuple(DISTURBANCES)}, got {p.value!r}"))
+                kind = p.value
+            elif p.name == "command_timeout":
+                timeout = p.value
+        self.dist_kind, self.cmd_timeout = kind, timeout
+        return SetParametersResult(successful=True)
 
 
 def _parse_topics(items: list[str]) -> dict[str, int]:
