@@ -40,6 +40,14 @@ NODES = {
     "recorder": "sip_control.nodes.recorder",
 }
 OPTIONAL = ("swingup", "recorder")
+#: Defaults of the environment when absent: traffic stays on this machine, on its own domain.
+#: Set them to open the graph to a lab network (docs/faults.md).
+ENV_DEFAULTS = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "42"}
+
+
+def graph_env() -> dict[str, str]:
+    """The nodes' environment: this process's, with :data:`ENV_DEFAULTS` for absent variables."""
+    return {**ENV_DEFAULTS, **os.environ}
 
 
 @dataclass
@@ -166,7 +174,7 @@ class Graph:
                 out = open(Path(log_dir) / f"{name}.log", "w")
                 self._logs.append(out)
             self.procs[name] = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                                start_new_session=True)
+                                                start_new_session=True, env=graph_env())
 
     def exited(self) -> dict[str, int]:
         """The nodes that have exited, with their status."""
