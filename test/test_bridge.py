@@ -382,3 +382,15 @@ def test_bridge_without_a_port_reports_and_exits_cleanly(ros_env, tmp_path):
         probe.close()
         code, err = _stop(bridge)
     assert code == 0 and "Traceback" not in err
+
+
+@pytest.mark.ros
+def test_bench_bridge_prints_its_figures(ros_env):
+    out = subprocess.run(
+        [sys.executable, "-m", "sip_control.cli", "bench-bridge", "--duration", "1", "--warmup", "0.5"],
+        cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)}, capture_output=True, text=True, timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    for name in ("state path", "command path", "loop"):
+        line = next(ln for ln in out.stdout.splitlines() if ln.startswith(name))
+        assert "median" in line and "p99" in line and "no samples" not in line

@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     emu.start()
     bridge = subprocess.Popen(
         [sys.executable, "-m", "sip_plant.nodes.plant_bridge", "--ros-args", "-p", f"port:={emu.port}",
-         "-p", f"rate:={float(args.rate)}"],
+         "-p", f"rate:={float(args.rate)}", "-p", "start_subscribers:=1"],
         cwd=REPO, env={**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])},
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )
