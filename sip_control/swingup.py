@@ -7,17 +7,18 @@ argument. All three compute a voltage ``Vm`` from the state
 :mod:`sip_plant.model`, with the DC motor, ``Beq`` and back-EMF:
 
 ``"energy"`` (4.17)
-    Astrom-Furuta energy control with ``V = 1/2 Ep^2``: a cart acceleration
-    ``a = mu |Ep| sg(X)`` that makes ``dEp/dt`` push ``Ep`` to 0, where
+    Astrom-Furuta energy control with ``V = 1/2 (Ep - E_ref)^2``: the cart
+    acceleration ``a = min(mu |Ep - E_ref| / (Mp lp), a_max) sg(X)``, where
     ``sg(X)`` is the energy-pumping sign on the free part of the track and
-    points back to the centre near its ends (Fig. 4.1); the acceleration is
-    turned into a voltage by inverting the model (section 4.1.2).
+    brakes the cart (at ``a_max``) when it would otherwise stop beyond
+    ``eta * track`` (Fig. 4.1); the acceleration is turned into a voltage
+    by inverting the model (section 4.1.2).
 ``"robust"`` (4.28)
-    A modified Lyapunov function ``V = 1/2 (kE Et^2 + kv xdot^2 + kx x^2)``
-    in the total mechanical energy ``Et`` (relative to upright at rest),
-    so that ``dV/dt = -kd xdot^2`` (when ``Bp = 0``): the energy reaches the
-    upright value while the cart is bounded by ``|x| <= sqrt(2 V(0) / kx)``
-    and returns to the centre.
+    A modified Lyapunov function ``V = 1/2 e^2 + 1/2 kappa z^2`` with
+    ``e = (Ep - E_ref) / (Mp lp)`` and ``z`` the distance by which the
+    cart's stopping point lies beyond ``eta * track``: the track is a term
+    of ``V``, and one switching function ``sign(w)`` trades energy against
+    track, instead of the override of ``sg``.
 ``"damped"`` (4.42)
     The law of (4.17) with the pendulum's viscous damping ``Bp`` compensated
     in ``dEp/dt`` and a proportional-derivative pull of the cart to the
@@ -229,18 +230,27 @@ class _Law:
 class EnergySwingup(_Law):
     """Astrom-Furuta energy control on a finite track, (4.17).
 
-    ``a = mu |Ep| sg(X)``, ``Vm = (a - a0(X)) / b(alpha)``.
+    ``a = A(X) sg(X)`` with ``A = min(mu |Ep - E_ref| / (Mp lp), a_max)`` on
+    the free track and ``A = a_max`` where :func:`outer_zone` brakes;
+    ``Vm = (a - a0(X)) / b(alpha)`` (:func:`voltage_for_acceleration`).
 
     Parameters
     ----------
     p : PlantParams
         The parameters the controller assumes.
     mu : float
-        Energy gain (m s^-2 J^-1), > 0.
+        Energy gain (-), > 0: ``mu |Ep| / (Mp lp)`` is an acceleration.
+    E_ref : float
+        Energy the pendulum is brought to (J), in (-1, 1); 0 is upright at rest.
     eta : float
-        Free fraction of the track for ``sg`` (-), in (0, 1).
+        Fraction of the usable track the cart may use (-), in (0, 1).
+    a_max : float
+        Largest acceleration asked for, and the braking one (m/s^2), > 0.
+    rho : float
+        The stopping point is computed for a braking of ``rho a_max`` (-),
+        in (0, 1]: the margin for model error and delays.
     track : float
-        Half length of the track (m).
+        Usable half length of the track (m); default the supervisor's soft limit.
     """
 
     name = "energy"
@@ -269,21 +279,20 @@ class EnergySwingup(_Law):
 class DampedSwingup(_Law):
     """Energy control with the pendulum's damping ``Bp`` compensated, (4.42).
 
-    ``a = sg(X) (mu1 |Ep| + Bp |alphadot| / (Mp lp max(|cos alpha|, mu3 ... )))``
-    is replaced, for a bounded command, by
-
-    ``a = sg(X) (mu1 |Ep| + Bp |alphadot| / (Mp lp max(|cos alpha|, c_min)))
-    - mu2 xdot - mu3 x``,
-
-    the energy term of (4.17), the acceleration that cancels the loss
-    ``Bp alphadot^2`` in ``dEp/dt`` where ``|cos alpha| >= c_min``, and a
-    proportional-derivative pull of the cart to the centre.
+    ``a = A(X) sg(X) - mu2 xdot - mu3 x`` with, on the free track,
+    ``A = min(mu1 |Ep - E_ref| / (Mp lp), a_max) + Bp |alphadot| / (Mp lp max(|cos alpha|, c_min))``:
+    the energy term of (4.17) plus the acceleration that cancels the loss
+    ``Bp alphadot^2`` in ``dEp/dt`` (exactly where ``|cos alpha| >= c_min``),
+    and a proportional-derivative pull of the cart to the centre;
+    ``A = a_max`` where :func:`outer_zone` brakes.
 
     Parameters
     ----------
     p : PlantParams
     mu1 : float
-        Energy gain (m s^-2 J^-1), > 0.
+        Energy gain (-), > 0.
+    E_ref : float
+        Energy the pendulum is brought to (J), in (-1, 1).
     mu2 : float
         Cart velocity feedback (1/s), >= 0.
     mu3 : float
@@ -292,8 +301,8 @@ class DampedSwingup(_Law):
         Free fraction of the track for ``sg`` (-), in (0, 1).
     c_min : float
         Floor of ``|cos alpha|`` in the damping compensation (-), in (0, 1].
-    track : float
-        Half length of the track (m).
+    a_max, rho, track : float
+        As for :class:`EnergySwingup`.
     """
 
     name = "damped"
@@ -328,26 +337,31 @@ class DampedSwingup(_Law):
 class RobustSwingup(_Law):
     """Swing-up from a modified Lyapunov function, (4.28).
 
-    With ``e = Ep / (Mp lp)`` (m/s^2), the cart's stopping point under a
-    braking deceleration ``rho aE``, ``sigma = x + xdot |xdot| / (2 rho aE)``
-    (m), and its excess over the free track ``z = max(|sigma| - eta track, 0)``,
-    ``V = 1/2 e^2 + 1/2 kappa z^2``. For a cart acceleration ``a`` (aE
-    held), ``dV/dt = a w + kappa z sign(sigma) xdot`` with
-    ``w = e cos(alpha) alphadot + kappa z sign(sigma) |xdot| / (rho aE)``
-    (when ``Bp = 0``), and the law is ``a = -aE sign(w)``,
-    ``aE = min(mu |e|, a_max)``.
+    With ``e = (Ep - E_ref) / (Mp lp)`` (m/s^2), the cart's stopping point
+    under the braking ``beta = rho a_max``,
+    ``sigma = x + xdot |xdot| / (2 beta)`` (m), and its excess over the
+    free track ``z = max(|sigma| - eta track, 0)`` (m),
+    ``V = 1/2 e^2 + 1/2 kappa z^2``. For a cart acceleration ``a``,
+    ``dV/dt = a w + kappa z sign(sigma) xdot`` (when ``Bp = 0``), with
+    ``w = e cos(alpha) alphadot + kappa z sign(sigma) |xdot| / beta``.
+    The law is ``a = -A sign(w)``, ``A = min(mu |e|, a_max)`` where
+    ``z = 0`` and ``A = a_max`` where ``z > 0``; then ``dV/dt = -A |w| <= 0``
+    on the free track, and ``dV/dt < 0`` in the penalty zone wherever
+    ``(1 - rho) kappa z |xdot| / beta > |e cos(alpha) alphadot|``.
 
     Parameters
     ----------
     p : PlantParams
     mu : float
         Energy gain (-), > 0.
+    E_ref : float
+        Energy the pendulum is brought to (J), in (-1, 1).
     eta : float
         Free fraction of the usable track (-), in (0, 1).
     kappa : float
         Weight of the track penalty in ``V`` (1/s^4), > 0.
     rho : float
-        Braking assumed for the stopping point, as a fraction of ``aE`` (-),
+        Braking assumed for the stopping point, fraction of ``a_max`` (-),
         in (0, 1).
     a_max : float
         Largest cart acceleration asked for (m/s^2), > 0.

@@ -248,6 +248,7 @@ def swing_and_catch(
     log: dict[str, list] = {"t": [], "X": [], "Vm": [], "mode": []}
     k = 0
     started = False
+    modes = np.array([s.mode for s in sups], dtype=object)
     from sip_plant.model import pendulum_energy
 
     while True:
@@ -256,21 +257,31 @@ def swing_and_catch(
         Y = measure(X)
         u_sw = np.broadcast_to(np.asarray(law(Y), dtype=float), (N,))
         u_st = np.broadcast_to(np.asarray(stabilizer(Y), dtype=float), (N,))
-        u = np.empty(N)
-        mode = []
-        for i, s in enumerate(sups):
+        # The supervisor core decides for every trial where one of its rules may fire (a fault,
+        # a catch, a release, a non-finite command); elsewhere its mode stays and it forwards the
+        # active controller's voltage, clamped, which is done here for all trials at once.
+        ang = np.abs(Y[:, 1])
+        swinging = modes == SWING_UP
+        ask = (np.full(N, not started) | ~np.all(np.isfinite(Y), axis=1) | (np.abs(Y[:, 0]) > sup_config.soft_limit)
+               | (swinging & (ang < sup_config.catch_angle)) | ((modes == BALANCE) & (ang > sup_config.release_angle))
+               | ~np.isfinite(np.where(swinging, u_sw, u_st)))
+        for i in np.flatnonzero(ask):
+            s = sups[i]
             s.observe(t, Y[i])
             if not started:
                 s.start()
-            ui, m, _ = s.command(float(u_sw[i]), float(u_st[i]))
-            u[i] = ui
-            mode.append(m)
-            if m == BALANCE and s.transitions and s.transitions[-1][0] == t and s.transitions[-1][1] == SWING_UP:
+            _, m, _ = s.command(float(u_sw[i]), float(u_st[i]))
+            if m == BALANCE and modes[i] == SWING_UP:
                 last_catch[i] = t
                 if not np.isfinite(t_catch[i]):
                     t_catch[i] = t
                     E_catch[i] = float(pendulum_energy(X[i], plant_p if isinstance(plant_p.M, float)
                                                        else _row(plant_p, i)))
+            modes[i] = m
+        lim = sup_config.voltage_limit
+        u = np.where(modes == SWING_UP, u_sw, np.where(modes == BALANCE, u_st, 0.0))
+        u = np.clip(np.nan_to_num(u), -lim, lim)
+        mode = modes.tolist()
         started = True
         Vm = np.clip(u, -limits.voltage, limits.voltage)
         x_max = np.maximum(x_max, np.abs(X[:, 0]))
@@ -283,7 +294,7 @@ def swing_and_catch(
             log["Vm"].append(Vm.copy())
             log["mode"].append(mode)
         # a trial is finished once in fault, or held for the whole window, or never caught in time
-        faulted = np.array([s.mode == "fault" for s in sups])
+        faulted = modes == "fault"
         held = np.isfinite(t_catch) & (t >= last_catch + settle + hold)
         lost = ~np.isfinite(t_catch) & (t >= swing_time)
         if k >= K or np.all(faulted | held | lost):
@@ -324,6 +335,28 @@ def _stabilizer(name: str, p: Any) -> Callable:
     return make_stabilizer(name, p, [800.0, 150.0, 1.0, 1.0], 0.1)
 
 
+class PerRow:
+    """Several laws over one batch: rows ``[starts[i], starts[i+1])`` use ``laws[i]``.
+
+    Parameters
+    ----------
+    laws : sequence of callable
+        ``(n, 4) -> (n,)`` voltages (V).
+    counts : sequence of int
+        Rows per law, in order.
+    """
+
+    def __init__(self, laws: list, counts: list[int]) -> None:
+        self.laws = list(laws)
+        self.bounds = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+
+    def __call__(self, Y: np.ndarray) -> np.ndarray:
+        out = np.empty(Y.shape[0])
+        for law, lo, hi in zip(self.laws, self.bounds[:-1], self.bounds[1:], strict=True):
+            out[lo:hi] = law(Y[lo:hi])
+        return out
+
+
 def run(args: argparse.Namespace) -> int:
     from sip_control.swingup import SWINGUP_LAWS, make_swingup
     from sip_plant.params import load_limits, load_params
@@ -341,77 +374,98 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 1 or not 0 <= args.spread < 1:
         print("--trials must be >= 1 and --spread in [0, 1)")
         return 2
-    total_ok = 0
+    N = args.trials
+    X0s, plants, facs = [], [], []
     for name in laws:
         rng = np.random.default_rng([args.seed, SWINGUP_LAWS.index(name)])
-        N = args.trials
         plant_p, fac = perturbed_params(p, rng, N, args.spread)
         X0 = np.zeros((N, 4))
         X0[:, 0] = rng.uniform(-0.1, 0.1, N)
         X0[:, 1] = math.pi + rng.uniform(-0.2, 0.2, N)
-        measure = None if args.no_quantize else Encoders(2e-3)
-        t0 = time.perf_counter()
-        r = swing_and_catch(make_swingup(name, p), stab, X0, plant_p, limits=limits, measure=measure,
-                            catch_voltage=args.catch_voltage)
-        el = time.perf_counter() - t0
-        fails = r.failures(math.radians(1.0), 0.4)
-        ok = sum(f is None for f in fails)
+        X0s.append(X0)
+        plants.append(plant_p)
+        facs.append(fac)
+    # one batch for all laws: rows [i N, (i + 1) N) belong to laws[i]
+    plant_p = SimpleNamespace(**{k: np.concatenate([np.broadcast_to(getattr(pp, k), (N,)) for pp in plants])
+                                 for k in vars(plants[0])})
+    X0 = np.concatenate(X0s)
+    measure = None if args.no_quantize else Encoders(2e-3)
+    print(f"{N} trials per law, seed {args.seed}: plant's M, Mp, lp, Beq, Bp within +-{100 * args.spread:g}% of "
+          f"the controllers' values; alpha0 in pi +- 0.2 rad, x0 in +-0.1 m; "
+          f"{'true state' if args.no_quantize else 'encoder counts, filtered differences'}; "
+          f"stabilizer {args.stabilizer}, catch also |u_stabilizer| < {args.catch_voltage:g} V")
+    t0 = time.perf_counter()
+    law = PerRow([make_swingup(name, p) for name in laws], [N] * len(laws))
+    r = swing_and_catch(law, stab, X0, plant_p, limits=limits, measure=measure, catch_voltage=args.catch_voltage)
+    el = time.perf_counter() - t0
+    fails = r.failures(math.radians(1.0), 0.4)
+    total_ok = 0
+    for j, name in enumerate(laws):
+        rows = slice(j * N, (j + 1) * N)
+        f = fails[rows]
+        ok = sum(x is None for x in f)
         total_ok += ok
-        tc = r.t_catch[np.isfinite(r.t_catch)]
-        print(f"{name:8s} success {ok}/{N} ({100.0 * ok / N:.0f}%)  catch time median "
+        tc = r.t_catch[rows][np.isfinite(r.t_catch[rows])]
+        good = np.array([x is None for x in f])
+        hold = math.degrees(np.max(r.alpha_hold[rows][good])) if good.any() else math.nan
+        print(f"{name:8s} success {ok}/{N} ({100.0 * ok / N:.0f}%);  catch time median "
               f"{np.median(tc) if tc.size else math.nan:.2f} s, max {tc.max() if tc.size else math.nan:.2f} s;"
-              f"  |x|max {r.x_max.max():.3f} m;  |Vm|max {r.V_max.max():.2f} V;  "
-              f"hold |alpha|max {math.degrees(np.nanmax(r.alpha_hold)):.3f} deg  ({el:.1f} s)")
-        for i, f in enumerate(fails):
-            if f is not None:
-                errs = ", ".join(f"{k} {100 * (fac[k][i] - 1):+.1f}%" for k in PERTURBED)
-                print(f"  trial {i}: {f}; x0 = {X0[i, 0]:+.3f} m, alpha0 = {X0[i, 1]:.3f} rad; {errs}")
-    return 0 if total_ok == len(laws) * args.trials else 1
+              f"  |x|max {r.x_max[rows].max():.3f} m;  |Vm|max {r.V_max[rows].max():.2f} V;  "
+              f"hold |alpha|max {hold:.3f} deg (successful trials)")
+        for i, x in enumerate(f):
+            if x is not None:
+                errs = ", ".join(f"{k} {100 * (facs[j][k][i] - 1):+.1f}%" for k in PERTURBED)
+                print(f"  trial {i}: {x}; x0 = {X0s[j][i, 0]:+.3f} m, alpha0 = {X0s[j][i, 1]:.3f} rad; {errs}")
+    print(f"({el:.1f} s)")
+    return 0 if total_ok == len(laws) * N else 1
 
 
 def _table(laws: list[str], p: Any, limits: Any, stab: Callable, plot: str | None, catch_voltage: float) -> int:
     from sip_control.swingup import make_swingup
 
+    objs = [make_swingup(name, p) for name in laws]
+    X0 = np.tile([0.0, math.pi, 0.0, 0.0], (len(laws), 1))
+    r = swing_and_catch(PerRow(objs, [1] * len(laws)), stab, X0, p, limits=limits, keep_log=plot is not None,
+                        catch_voltage=catch_voltage)
     print("| law | time to catch (s) | abs(x) max (m) | abs(Vm) max (V) | Ep at catch (J) | "
           "abs(alpha) max, 5-35 s after catch (deg) |")
     print("|---|---|---|---|---|---|")
-    runs = {}
-    ok = True
-    for name in laws:
-        law = make_swingup(name, p)
-        X0 = np.array([[0.0, math.pi, 0.0, 0.0]])
-        r = swing_and_catch(law, stab, X0, p, limits=limits, keep_log=plot is not None, catch_voltage=catch_voltage)
-        runs[name] = r
-        print(f"| {name} {type(law).equation} | {r.t_catch[0]:.3f} | {r.x_max[0]:.3f} | {r.V_max[0]:.2f} | "
-              f"{r.E_catch[0]:+.4f} | {math.degrees(r.alpha_hold[0]):.4f} |")
-        ok &= r.failures(math.radians(1.0), 0.4)[0] is None
+    fails = r.failures(math.radians(1.0), 0.4)
+    for i, (name, law) in enumerate(zip(laws, objs, strict=True)):
+        print(f"| {name} {type(law).equation} | {r.t_catch[i]:.3f} | {r.x_max[i]:.3f} | {r.V_max[i]:.2f} | "
+              f"{r.E_catch[i]:+.4f} | {math.degrees(r.alpha_hold[i]):.2g} |")
+    for name, f in zip(laws, fails, strict=True):
+        if f is not None:
+            print(f"{name}: {f}")
     if plot:
-        _plot(runs, p, plot)
+        _plot(laws, r, plot)
         print(f"plot written to {plot}")
-    return 0 if ok else 1
+    return 0 if all(f is None for f in fails) else 1
 
 
-def _plot(runs: dict, p: Any, path: str) -> None:
+def _plot(laws: list[str], r: Run, path: str) -> None:
+    """State and control effort of each law's run, up to 5 s after its catch (as Figs. 4.2, 4.5)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(5, len(runs), figsize=(4.2 * len(runs), 10), sharex="col", squeeze=False)
-    for j, (name, r) in enumerate(runs.items()):
+    fig, ax = plt.subplots(5, len(laws), figsize=(4.2 * len(laws), 10), sharex="col", squeeze=False)
+    for j, name in enumerate(laws):
         t = r.log["t"]
-        X = r.log["X"][:, 0]
-        end = min(len(t) - 1, int(np.searchsorted(t, r.t_catch[0] + 5.0)))
-        t, X, Vm = t[:end], X[:end], r.log["Vm"][:end, 0]
+        X = r.log["X"][:, j]
+        tc = r.t_catch[j] if np.isfinite(r.t_catch[j]) else t[-1]
+        end = min(len(t), int(np.searchsorted(t, tc + 5.0)))
+        t, X, Vm = t[:end], X[:end], r.log["Vm"][:end, j]
         a = np.degrees(np.unwrap(X[:, 1]))
         rows = [(X[:, 0] * 1000, "x (mm)"), (a, "alpha (deg)"), (X[:, 2] * 1000, "xdot (mm/s)"),
                 (np.degrees(X[:, 3]), "alphadot (deg/s)"), (Vm, "Vm (V)")]
         for i, (y, lab) in enumerate(rows):
             ax[i, j].plot(t, y, lw=0.8)
-            ax[i, j].axvline(r.t_catch[0], color="k", ls=":", lw=0.8)
+            ax[i, j].axvline(tc, color="k", ls=":", lw=0.8)
             ax[i, j].set_ylabel(lab)
             ax[i, j].grid(True, lw=0.3)
-        ax[0, j].set_title(f"{name}: catch at {r.t_catch[0]:.2f} s")
+        ax[0, j].set_title(f"{name}: catch at {tc:.2f} s")
         ax[-1, j].set_xlabel("t (s)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
