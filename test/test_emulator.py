@@ -261,3 +261,25 @@ def test_pty_reopen_starts_a_new_session(emulator):
         acks = [m for m in msgs if isinstance(m, pr.HelloAck)]
         assert len(acks) == 1
     assert emulator.snapshot()["stats"]["hellos"] == 2
+
+
+def test_pty_delay_fault_delays_the_states(tmp_path):
+    emu = make_emulator(faults=Faults(delay=0.03)).start()
+    try:
+        with serial.Serial(emu.port, timeout=0.005) as port:
+            enc, dec = pr.FrameEncoder(), pr.StreamDecoder(accept=HOST)
+            port.write(enc.encode(pr.Hello(1, 0, 0))[1])
+            sent: dict[int, float] = {}
+            echo = []
+            end = time.monotonic() + 0.8
+            while time.monotonic() < end:
+                seq, data = enc.encode(pr.Command(0.5, True))
+                sent[seq] = time.monotonic()
+                port.write(data)
+                for m in dec.feed(port.read(port.in_waiting or 1)):
+                    if isinstance(m, pr.State) and m.ack_seq in sent:
+                        echo.append(time.monotonic() - sent.pop(m.ack_seq))
+    finally:
+        emu.stop()
+    assert len(echo) > 10
+    assert np.median(echo) >= 0.03  # the echo of a command comes back no sooner than the delay
