@@ -224,6 +224,9 @@ class PlantSimNode(Node):
         if self.mode == "lockstep":
             self.pub_clock = self.create_publisher(ClockMsg, "/clock", CONTROL_QOS)
         self.create_timer(0.02, self.watch, clock=steady)
+        # created now and started later: executors need not pick up entities added while spinning
+        self.tick_timer = self.create_timer(self.period, self.realtime_tick, autostart=False)
+        self.exit_timer = self.create_timer(0.5, self._exit, clock=steady, autostart=False)
         self.get_logger().info(
             f"plant_sim: {self.mode}, {rate:g} Hz, {self.n_steps} RK4 step(s) of {dt:g} s, X0 = {list(X0)}")
 
@@ -367,7 +370,7 @@ class PlantSimNode(Node):
                 self.publish_state()
                 if self.mode == "realtime":
                     self._t0 = time.monotonic()
-                    self.create_timer(self.period, self.realtime_tick)
+                    self.tick_timer.reset()
                 self.get_logger().info("graph connected, first state published")
             return
         if self.mode == "lockstep" and now - self._wait_since > self.lock_timeout:
@@ -413,7 +416,7 @@ class PlantSimNode(Node):
         self.done = True
         self.publish_diagnostics()
         self.get_logger().info(f"run finished at t = {self.t_k():.3f} s")
-        self.create_timer(0.5, self._exit, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.exit_timer.reset()
 
     def _exit(self) -> None:
         raise SystemExit(0)
