@@ -551,10 +551,13 @@ class _McapScan:
         self.schemas: dict[int, str] = {}
         self.channels: dict[int, tuple[str, str]] = {}
         self.messages: list[tuple[str, int, bytes]] = []
+        self.topics: dict[str, str] = {}
         self.complete = True
         self.damage: list[str] = []
 
     def scan_file(self, name: str, buf: bytes) -> None:
+        # ids are per file: the files of a split bag number their channels anew
+        self.schemas, self.channels = {}, {}
         if not buf.startswith(_MCAP_MAGIC):
             self.complete = False
             self.damage.append(f"{name}: not an MCAP file (no magic)")
@@ -594,6 +597,7 @@ class _McapScan:
                     sid, q = _u("<H", body, q)
                     topic, q = _s(body, q)
                     self.channels[cid] = (topic.decode(), self.schemas.get(sid, ""))
+                    self.topics[topic.decode()] = self.schemas.get(sid, "")
                 elif op == _OP_MESSAGE:
                     cid, _ = _u("<H", body, 0)
                     log_time, _ = _u("<Q", body, 6)
@@ -636,8 +640,7 @@ def _read_mcap(path: Path, files: list[Path], meta: dict[str, Any] | None) -> _S
     scan = _McapScan()
     for f in files:
         scan.scan_file(f.name, _file_bytes(f))
-    topics = {t: ty for t, ty in scan.channels.values()}
-    return _Source("mcap", topics, scan.messages, scan.damage, scan.complete)
+    return _Source("mcap", scan.topics, scan.messages, scan.damage, scan.complete)
 
 
 def _read_sqlite(path: Path, files: list[Path]) -> _Source:

@@ -238,3 +238,35 @@ def test_truncated_zstd_mcap_recovers_whole_chunks(tmp_path):
     n = len(run.t)
     assert 0 < n < K
     np.testing.assert_array_equal(run.X, X[:n])
+
+
+def test_split_mcap_bag_with_own_channel_ids(tmp_path):
+    """Two files of one bag (``--max-bag-duration``), each numbering its channels anew."""
+    from mcap.writer import CompressionType, Writer
+
+    msgs, X, _ = _messages()
+    p = tmp_path / "split"
+    p.mkdir()
+    ts = bag.typestore()
+    halves = [msgs[: len(msgs) // 2], msgs[len(msgs) // 2 :]]
+    names = []
+    for i, part in enumerate(halves):
+        names.append(f"split_{i}.mcap")
+        with open(p / names[-1], "wb") as f:
+            w = Writer(f, compression=CompressionType.NONE)
+            w.start(profile="ros2", library="test")
+            chans = {}
+            order = TOPICS if i == 0 else TOPICS[::-1]  # so the ids differ between files
+            for name, typ, _, _ in order:
+                msgdef, _ = ts.generate_msgdef(typ, ros_version=2)
+                chans[name] = w.register_channel(name, "cdr", w.register_schema(typ, "ros2msg", msgdef.encode()))
+            for topic, ns, raw in part:
+                w.add_message(chans[topic], log_time=ns, data=raw, publish_time=ns)
+            w.finish()
+    meta = _metadata(9, "mcap", names[0], _counts(msgs), 0, 1).replace(
+        f"  relative_file_paths:\n    - {names[0]}", f"  relative_file_paths:\n    - {names[0]}\n    - {names[1]}")
+    (p / "metadata.yaml").write_text(meta)
+    run = read_run(p)
+    np.testing.assert_array_equal(run.X, X)
+    np.testing.assert_allclose(run.applied.value, 0.1 * np.arange(K))
+    assert [m for _, m in run.modes] == ["swing_up", "balance"]
