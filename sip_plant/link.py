@@ -26,11 +26,13 @@ CART_RESOLUTION = 2.275e-5
 PENDULUM_RESOLUTION = 2 * math.pi / 4096
 
 _MAX_GAP = 0.1  # s of device time after which the velocity filter restarts
-#: Default cut-off of the velocity filter (Hz). With the IP02's 4096-count
-#: pendulum encoder and the LQR of (3.24) at 500 Hz, 30 Hz lets about 3.5 V rms
-#: of quantization noise through to the motor, 10 Hz about 1.3 V, with the
-#: same balance (``test_bridge``); Quanser's own differentiators use 50 rad/s.
-DEFAULT_CUTOFF = 10.0
+#: Default cut-off of the velocity filter (Hz), a compromise. With the IP02's
+#: 4096-count pendulum encoder and the seed's LQR at 500 Hz, balancing lets
+#: quantization noise through to the motor: about 1.3 V rms at 10 Hz, 2.5 V at
+#: 20 Hz, 3.5 V at 30 Hz. But the lag of a low cut-off spoils the catch after
+#: the energy swing-up (4.17): at 10 Hz the cart then runs into the soft
+#: limit; from 20 Hz up swing-up, catch and balance succeed (``test_bridge``).
+DEFAULT_CUTOFF = 20.0
 
 
 class VelocityEstimator:

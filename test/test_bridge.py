@@ -127,8 +127,40 @@ def test_balances_through_the_protocol_in_process():
     alpha, V = np.degrees(alpha[len(alpha) // 2 :]), np.array(V[len(V) // 2 :])
     assert len(V) > 1400
     assert np.max(np.abs(alpha)) < 0.5  # well inside the seed's 1 degree
-    # quantization noise reaches the motor through the velocity estimate; bounded
-    assert np.std(V) < 2.0
+    # quantization noise reaches the motor through the velocity estimate (about
+    # 2.5 V rms at the default cut-off of 20 Hz); bounded
+    assert np.std(V) < 3.0
+
+
+@pytest.mark.slow
+def test_swings_up_and_balances_through_the_protocol_in_process():
+    """Supervisor, energy swing-up (4.17) and LQR on states decoded from the device's frames."""
+    from sip_control.stabilizers import make_stabilizer
+    from sip_control.supervisor import Supervisor, SupervisorConfig
+    from sip_control.swingup import make_swingup
+
+    p = PlantParams()
+    stab = make_stabilizer("lqr", p, [800, 150, 1, 1], 0.1)
+    swing = make_swingup("energy", p)
+    sup = Supervisor(SupervisorConfig(voltage_limit=10.0, soft_limit=0.35, swing_up=True))
+    dev = Device(p, Limits(), [0.0, math.pi, 0, 0], now=0.0)
+    link = HostLink()
+    t = 0.0
+    link.receive(b"".join(dev.receive(link.open(t), t)), t)
+    alpha = []
+    while t < 10.0 and sup.mode != "fault":
+        t += 0.001
+        for s in link.receive(b"".join(dev.step(t)), t):
+            sup.observe(t, s.X)
+            if sup.mode == "idle":
+                assert sup.start()[0]
+            u, mode, _ = sup.command(float(swing(s.X)), float(stab(s.X)))
+            dev.receive(link.command(u, t), t)
+            alpha.append((t, (dev.plant.X[1] + math.pi) % (2 * math.pi) - math.pi))
+    modes = [m for _, _, m, _ in sup.transitions]
+    assert modes == ["swing_up", "balance"], sup.transitions
+    a = np.array([a for tt, a in alpha if tt > 8.0])
+    assert np.max(np.abs(a)) < math.radians(1.0)
 
 
 def test_latency_from_the_echoed_sequence():

@@ -22,7 +22,7 @@ Parameters
 CDC and pseudo-terminals), ``rate`` (Hz, 500: the state rate requested),
 ``watchdog_ms`` (100: the device watchdog requested), ``cart_resolution``
 (m/count, 2.275e-5), ``pendulum_resolution`` (rad/count, 2 pi/4096),
-``velocity_cutoff`` (Hz, 10: cut-off of the filtered differentiation),
+``velocity_cutoff`` (Hz, 20: cut-off of the filtered differentiation),
 ``state_timeout`` (s, 0.1: host watchdog), ``reconnect_period`` (s, 1.0),
 ``duration`` (s of publishing after the start, 0 = unbounded; the node
 exits at the end, as ``plant_sim``),
