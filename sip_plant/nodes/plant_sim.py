@@ -165,7 +165,7 @@ class PlantSimNode(Node):
             read_only=True)).value or []
         coulomb = self.declare_parameter("coulomb", 0.0, d(
             description="Coulomb friction on the cart, unknown to the controllers (N)", read_only=True)).value
-        self.cmd_timeout = self.declare_parameter("command_timeout", 0.1, d(
+        self.cmd_timeout = self.declare_parameter("command_timeout", 0.2, d(
             description="real time: hold 0 V when no command came for this long (wall s), 0 = off",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)])).value
         self.add_on_set_parameters_callback(self.on_set)
