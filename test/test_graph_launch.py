@@ -16,7 +16,28 @@ from sip_control.commands import launch as L
 
 
 def _params(argv: list[str]) -> dict[str, str]:
-    return {a.split(":=")[0]: a.split(":=")[1] for a in argv if ":=" in a}
+    """The ``-p node:name:=value`` of a command line (qualified with the node's name)."""
+    node = argv[argv.index("-m") + 1].rsplit(".", 1)[1]
+    out = {}
+    for prev, a in zip(argv, argv[1:], strict=False):
+        if prev == "-p":
+            name, value = a.split(":=", 1)
+            assert name.startswith(node + ":"), a
+            out[name[len(node) + 1:]] = value
+    return out
+
+
+@pytest.mark.ros
+def test_launch_options_beat_the_node_sections_of_the_params_file(ros_env, tmp_path):
+    cfg = tmp_path / "sip.yaml"
+    cfg.write_text((REPO / "config" / "sip.yaml").read_text()
+                   + "plant_sim:\n  ros__parameters:\n    clock: realtime\n    rate: 250.0\n")
+    argv = L.commands(L.GraphOptions(params=str(cfg), clock="lockstep", rate=1000.0, record=False))["plant_sim"]
+    code = ("import sys, rclpy; from rclpy.node import Node; rclpy.init(args=sys.argv); n = Node('plant_sim'); "
+            "print(n.declare_parameter('clock', '').value, n.declare_parameter('rate', 0.0).value)")
+    r = subprocess.run([sys.executable, "-c", code, *argv[argv.index("--ros-args"):]], capture_output=True,
+                       text=True, timeout=60, env=ros_env)
+    assert r.stdout.split() == ["lockstep", "1000.0"], r.stdout + r.stderr
 
 
 def test_launch_file_compiles():

@@ -145,7 +145,21 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
             if o.bag:
                 argv += _p("output", o.bag)
         argv += o.extra.get(n, [])
-        out[n] = argv
+        out[n] = _qualify(argv, n)
+    return out
+
+
+def _qualify(argv: list[str], node: str) -> list[str]:
+    """``-p name:=v`` -> ``-p node:name:=v``.
+
+    A value in a node's own section of the params file takes precedence over
+    a plain ``-p``; one qualified with the node's name takes precedence over
+    both, so that the launch options always hold.
+    """
+    out = list(argv)
+    for i in range(1, len(out)):
+        if out[i - 1] == "-p" and not out[i].startswith(f"{node}:"):
+            out[i] = f"{node}:{out[i]}"
     return out
 
 
