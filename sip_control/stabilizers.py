@@ -318,7 +318,8 @@ class Stabilizer:
         raise NotImplementedError
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(Q=diag{tuple(np.diag(self.Q))}, R={self.R})"
+        q = ", ".join(f"{v:g}" for v in np.diag(self.Q))
+        return f"{type(self).__name__}(Q=diag({q}), R={self.R:g})"
 
 
 class LQR(Stabilizer):

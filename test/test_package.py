@@ -83,3 +83,35 @@ def test_installed_executable_runs_from_install_space(install_space, tmp_path):
 
     out = json.loads(r.stdout)
     assert abs(out["A0"][3][1] - 25.6815) < 1e-3
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("node", ["plant_sim", "stabilizer", "supervisor"])
+def test_installed_node_starts_with_ros_args(install_space, tmp_path, ros_env, node):
+    """A node from lib/sip_control/ takes --ros-args parameters and stops cleanly on SIGINT."""
+    import signal
+    import time
+
+    pkg = install_space / "sip_control"
+    site = next((pkg / "lib").glob("python3*/site-packages"))
+    env = dict(ros_env, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(pkg))
+    params = pkg / "share/sip_control/config/sip.yaml"
+    extra = {"plant_sim": ["-p", "rate:=250.0", "-p", "start_subscribers:=0"],
+             "stabilizer": ["-p", "method:=power_series", "-p", "R:=0.2"],
+             "supervisor": ["-p", "autostart:=false"]}[node]
+    proc = subprocess.Popen(
+        [str(pkg / "lib/sip_control" / node), "--ros-args", "--params-file", str(params), *extra],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        time.sleep(4.0)
+        assert proc.poll() is None, proc.communicate()[0]
+        proc.send_signal(signal.SIGINT)
+        out = proc.communicate(timeout=30)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, out
+    assert "Traceback" not in out
+    if node == "stabilizer":
+        assert "PowerSeries" in out and "R=0.2" in out  # the --ros-args values reached the node
