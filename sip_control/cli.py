@@ -24,6 +24,8 @@ COMMANDS = {
     "launch": "sip_control.commands.launch",
     "demo": "sip_control.commands.demo",
     "bench-loop": "sip_control.commands.bench_loop",
+    "faults": "sip_control.commands.faults",
+    "soak": "sip_control.commands.soak",
     "bench-bridge": "sip_control.commands.bench_bridge",
     "swingup-robustness": "sip_control.commands.robustness",
 }

@@ -1,0 +1,152 @@
+"""``sip soak``: the full system balances for a long run in real time under random disturbances.
+
+The graph of ``sip launch`` (plant in real time, stabilizer, swing-up,
+supervisor, recorder) runs for ``--duration`` seconds of plant time with the
+nodes' own timeouts; every few seconds (uniform in ``[interval / 2,
+3 interval / 2]``) an angular pulse of random sign and size up to
+``--amplitude`` goes out on ``/sip/disturbance``. Printed at the end:
+
+- the faults seen (the supervisor's ``/sip/mode`` and its ``faults`` count;
+  there must be none);
+- the resident memory (VmRSS) of every node shortly after the start and
+  shortly before the end, and its growth against ``--rss-bound``;
+- the bag's message counts against what was published: the plant's states
+  (its stats file) against ``/sip/joint_states``, the pulses sent against
+  ``/sip/disturbance`` and against those the plant applied, the commands the
+  plant received against ``/sip/voltage``.
+
+Exit 0 only if there was no fault, no node grew beyond the bound, the counts
+match and every node exited cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import random
+import sys
+import time
+from pathlib import Path
+
+HELP = "long real-time run with random disturbances: faults, node memory growth, bag counts"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", type=float, default=600.0, help="plant time to run (s, default 600)")
+    parser.add_argument("--interval", type=float, default=3.0,
+                        help="mean time between disturbances (s, default 3)")
+    parser.add_argument("--amplitude", type=float, default=math.radians(1.5),
+                        help="largest angular pulse (rad, default 1.5 deg as the seed's 3.5.3)")
+    parser.add_argument("--rss-bound", type=float, default=20.0,
+                        help="allowed growth of each node's resident memory (MiB, default 20)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the disturbances (default 1)")
+    parser.add_argument("--workdir", help="logs and the bag go here (default: a temporary directory)")
+
+
+def rss_mib(pid: int) -> float | None:
+    """Resident memory of a process (MiB), from ``/proc/<pid>/status``; None if it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def run(args: argparse.Namespace) -> int:
+    """``sip soak``."""
+    import tempfile
+
+    from msg_adapters.bag import BagError, topic_counts
+    from sip_control.faults import Session, _clean_exits, _tracebacks
+
+    for name in ("duration", "interval", "amplitude", "rss_bound"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            print(f"sip soak: --{name.replace('_', '-')} must be > 0, got {v}", file=sys.stderr)
+            return 2
+    work = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="sip_soak_"))
+    if (work / "bag").exists():
+        print(f"sip soak: {work / 'bag'} exists", file=sys.stderr)
+        return 2
+    rng = random.Random(args.seed)
+    s = Session(work, [0.0, 0.02, 0.0, 0.0], record=True, duration=args.duration, fast=False)
+    p = s.probe
+    sent = 0
+    rss0: dict[str, float] = {}
+    rss1: dict[str, float] = {}
+    t_start = time.monotonic()
+    try:
+        if not s.wait_running(timeout=120.0):
+            print(f"sip soak: the graph did not reach balance (mode {p.mode})", file=sys.stderr)
+        t_run = time.monotonic()
+        warm = min(10.0, args.duration / 4)
+        next_pulse = t_run + rng.uniform(0.5, 1.5) * args.interval
+        while s.graph.procs["plant_sim"].poll() is None:
+            now = time.monotonic()
+            if not rss0 and now - t_run > warm:
+                rss0 = {n: m for n, pid in s.pids.items() if (m := rss_mib(pid)) is not None}
+            if now >= next_pulse and now - t_run < args.duration - 1.0:
+                p.disturb(rng.choice((-1.0, 1.0)) * rng.uniform(0.2, 1.0) * args.amplitude)
+                sent += 1
+                next_pulse = now + rng.uniform(0.5, 1.5) * args.interval
+            if rss0 and now - t_run < args.duration - 0.5:
+                rss1 = {n: m for n, pid in s.pids.items() if (m := rss_mib(pid)) is not None}
+            if now - t_start > args.duration * 3 + 120:
+                print("sip soak: the plant did not finish in time; stopping", file=sys.stderr)
+                break
+            time.sleep(0.05)
+        time.sleep(1.0)  # the supervisor goes idle on the plant's "finished"; the recorder takes the rest
+    except KeyboardInterrupt:
+        print("sip soak: interrupted", file=sys.stderr)
+    finally:
+        exits = s.stop()
+    faults = [(t - t_run, m) for t, m in p.modes if m == "fault"]
+    reason = p.diag.get("sip/supervisor", {}).get("reason", "")
+    n_faults = p.value("sip/supervisor", "faults")
+    stats = s.plant_stats() or {}
+    ok = True
+    print(f"soak: {stats.get('t', 0.0):.1f} s of plant time at 500 Hz, {sent} disturbances "
+          f"(up to {math.degrees(args.amplitude):.2f} deg), load average {__import__('os').getloadavg()[0]:.1f}")
+    if faults or n_faults:
+        ok = False
+        print(f"faults seen: {len(faults)} (first at {faults[0][0]:.1f} s: {reason})" if faults else
+              f"faults seen: supervisor counted {n_faults:g}")
+    else:
+        print("faults seen: none")
+    print(f"memory (VmRSS, MiB; bound {args.rss_bound:g} MiB growth per node, start after {warm:.0f} s):")
+    for n in s.pids:
+        a, b = rss0.get(n), rss1.get(n)
+        if a is None or b is None:
+            ok = False
+            print(f"  {n:<11} not measured")
+            continue
+        grow = b - a
+        good = grow <= args.rss_bound
+        ok &= good
+        print(f"  {n:<11} {a:7.1f} -> {b:7.1f}  growth {grow:+6.1f}  {'ok' if good else 'BEYOND BOUND'}")
+    try:
+        counts = topic_counts(s.bag)
+    except BagError as e:
+        counts = {}
+        ok = False
+        print(f"bag: {e}")
+    rows = [
+        ("/sip/joint_states", counts.get("/sip/joint_states", 0), "plant published", stats.get("published")),
+        ("/sip/disturbance", counts.get("/sip/disturbance", 0), "sent", sent),
+        ("/sip/disturbance", counts.get("/sip/disturbance", 0), "plant applied", stats.get("disturbances")),
+        ("/sip/voltage", counts.get("/sip/voltage", 0), "plant received", (stats.get("commands") or 0)
+         + (stats.get("dropped") or 0) if stats else None),
+    ]
+    print(f"bag {s.bag}:")
+    for topic, n_bag, what, n_ref in rows:
+        good = n_ref is not None and n_bag == n_ref
+        ok &= good
+        print(f"  {topic:<18} {n_bag:8d} in the bag, {what} {n_ref}  {'match' if good else 'MISMATCH'}")
+    bad = _clean_exits(exits, ()) + [f"traceback in {n}" for n in _tracebacks(s.logs())]
+    if bad:
+        ok = False
+    print(f"nodes: {'; '.join(bad) or 'all exited cleanly'}")
+    print(f"soak: {'PASS' if ok else 'FAIL'}")
+    return 0 if ok else 1

@@ -1,0 +1,23 @@
+"""``sip soak`` for a short run: balances under random pulses, no fault, bounded memory, matching counts."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from graph_run import REPO
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def test_short_soak(ros_env, tmp_path, fault_lines):
+    proc = subprocess.run([sys.executable, "-m", "sip_control.cli", "soak", "--duration", "20", "--interval", "2",
+                           "--workdir", str(tmp_path / "soak")], cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)},
+                          capture_output=True, text=True, timeout=300)
+    out = proc.stdout
+    fault_lines.extend(["soak (20 s): " + ln for ln in out.splitlines()])
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert proc.returncode == 0, out + proc.stderr[-3000:]
+    assert "faults seen: none" in out and "soak: PASS" in out
+    assert out.count("match") >= 4 and "MISMATCH" not in out
