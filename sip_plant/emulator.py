@@ -88,7 +88,7 @@ class DeviceStats:
     commands : int
         Valid COMMAND frames applied.
     rejected : int
-        COMMAND frames with a non-finite voltage, or outside a session.
+        COMMAND frames with a non-finite voltage, or outside a connection.
     hellos : int
         HELLO frames answered.
     states : int
@@ -144,8 +144,8 @@ class Device:
         Voltage applied to the motor now (V).
     status : int
         :class:`sip_plant.protocol.Status` bits of the last sample.
-    session : bool
-        A HELLO has opened a session.
+    connected : bool
+        A HELLO has opened a connection.
     hold : bool
         The cart and pendulum are held still by hand: the plant does not
         move (set it, then clear it to let go).
@@ -190,7 +190,7 @@ class Device:
         self._theta_offset = 2 * math.pi * round((X0[1] + math.pi) / (2 * math.pi))
         self._stuck_counts: dict[str, int] = {}
         self._t_plant = now
-        self.session = False
+        self.connected = False
         self.hold = False
         self._last_cmd = now
         self._cmd_voltage = 0.0
@@ -267,7 +267,7 @@ class Device:
             if period != self._period_us:
                 self._period_us = period
                 self._set_plant(self.plant.p, self.plant.X)
-        self.session = ok
+        self.connected = ok
         self._last_cmd = now
         self._tx = pr.FrameEncoder()
         ack = pr.HelloAck(
@@ -282,7 +282,7 @@ class Device:
         return [self._send(ack)]
 
     def _command(self, msg: pr.Command, now: float) -> None:
-        if not self.session or not math.isfinite(msg.voltage):
+        if not self.connected or not math.isfinite(msg.voltage):
             self.stats.rejected += 1
             return
         self.stats.commands += 1
@@ -312,10 +312,10 @@ class Device:
         X = self.plant.X
         left = X[0] <= -self.limit_switch
         right = X[0] >= self.limit_switch
-        if self.session and not self._tripped and now - self._last_cmd > self.watchdog_ms * 1e-3:
+        if self.connected and not self._tripped and now - self._last_cmd > self.watchdog_ms * 1e-3:
             self._tripped = True
             self.stats.watchdog_trips += 1
-        enabled = self.session and self._cmd_enable and not self._tripped and not self.faults.amp_fault
+        enabled = self.connected and self._cmd_enable and not self._tripped and not self.faults.amp_fault
         v = self._cmd_voltage if enabled else 0.0
         if (left and v < 0) or (right and v > 0):
             v = 0.0
@@ -336,7 +336,7 @@ class Device:
         Returns
         -------
         list of bytes
-            One STATE frame if at least one period elapsed and a session is
+            One STATE frame if at least one period elapsed and a connection is
             open (none when dropped or silent), else nothing. After a late
             wake-up (several periods elapsed) only the last sample is sent.
         """
@@ -358,7 +358,7 @@ class Device:
             t += self.period
         self._t_plant += n * self.period
         self._apply(self._t_plant)
-        if not self.session or self.faults.silent:
+        if not self.connected or self.faults.silent:
             return []
         if self.faults.drop and self._rng.random() < self.faults.drop:
             self.stats.dropped += 1
@@ -501,7 +501,7 @@ class Emulator:
                 "X": dev.plant.X.copy(),
                 "voltage": dev.voltage,
                 "status": dev.status,
-                "session": dev.session,
+                "connected": dev.connected,
                 "counts": dev.counts(),
                 "stats": dict(dev.stats.__dict__),
                 "bad_frames": dev.decoder.stats.bad,

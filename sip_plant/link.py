@@ -120,7 +120,7 @@ class Sample:
 
 
 class HostLink:
-    """The host's side of one serial session; no I/O.
+    """The host's side of one serial connection; no I/O.
 
     Parameters
     ----------
@@ -137,7 +137,7 @@ class HostLink:
     state_timeout : float
         Host watchdog: no STATE for this long means the link is stale (s).
     hello_retry : float
-        Interval between HELLOs while no session is open (s).
+        Interval between HELLOs while no connection is open (s).
 
     Attributes
     ----------
@@ -182,7 +182,7 @@ class HostLink:
         self.duplicates = 0
         self.commands = 0
         self.timeouts = 0
-        self.sessions = 0
+        self.handshakes = 0
         self.last_status = 0
         self.last_state_time = -math.inf
         self._last_hello = -math.inf
@@ -191,7 +191,7 @@ class HostLink:
         self._t_wrap = 0
         self._t_last_us: int | None = None
 
-    # -- session -----------------------------------------------------------------
+    # -- connection -----------------------------------------------------------------
 
     def open(self, now: float) -> bytes:
         """A port was (re)opened: forget partial input; return the HELLO to send."""
@@ -223,7 +223,7 @@ class HostLink:
         if self.phase == "streaming" and now - self.last_state_time > self.state_timeout:
             self.phase = "stale"
             self.timeouts += 1
-            # a new HELLO resets the device's session (motor off): send it only
+            # a new HELLO resets the device's connection (motor off): send it only
             # if the silence lasts hello_retry longer, not after a host hiccup
             self._last_hello = now
         retry = self.hello_retry * (10 if self.phase == "version_mismatch" else 1)
@@ -233,13 +233,13 @@ class HostLink:
 
     @property
     def streaming(self) -> bool:
-        """A session is open and states arrive in time."""
+        """A connection is open and states arrive in time."""
         return self.phase == "streaming"
 
     # -- traffic -----------------------------------------------------------------
 
     def command(self, voltage: float, now: float, enable: bool = True) -> bytes:
-        """The COMMAND frame for ``voltage`` (V), or ``b""`` outside a session."""
+        """The COMMAND frame for ``voltage`` (V), or ``b""`` outside a connection."""
         if self.phase not in ("streaming", "stale"):
             return b""
         seq, data = self.tx.encode(pr.Command(float(voltage), enable))
@@ -265,7 +265,7 @@ class HostLink:
             self.phase = "version_mismatch"
             return
         self.phase = "stale"  # until the first STATE
-        self.sessions += 1
+        self.handshakes += 1
         self._last_seq = msg.seq
         self._last_ack = None
         self._sent.clear()
@@ -316,7 +316,7 @@ class HostLink:
             "unknown_type": d.unknown_type,
             "commands_sent": self.commands,
             "timeouts": self.timeouts,
-            "sessions": self.sessions,
+            "handshakes": self.handshakes,
             "state_age_ms": round((now - self.last_state_time) * 1e3, 1) if self.received else "none",
             "device_status": pr.Status.describe(self.last_status) or "none",
         }

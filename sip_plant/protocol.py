@@ -97,7 +97,7 @@ class Status:
 
 @dataclass(frozen=True)
 class Hello:
-    """Host -> device, type 0x01: open a session (resets the device's session).
+    """Host -> device, type 0x01: open a connection (resets the device's connection).
 
     Attributes
     ----------

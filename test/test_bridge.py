@@ -197,7 +197,7 @@ def test_host_watchdog_and_recovery():
     assert len(loop.samples) == n  # nothing to publish while the device is silent
     loop.dev.faults.silent = False
     loop.run(0.5)
-    assert loop.link.phase == "streaming" and loop.link.sessions >= 2
+    assert loop.link.phase == "streaming" and loop.link.handshakes >= 2
     assert len(loop.samples) > n
 
 
@@ -350,7 +350,9 @@ def test_bridge_node_against_the_emulator(ros_env, tmp_path):
         assert probe.wait_for(lambda: probe.last_diag(t0) is not None, 3)
         d = probe.last_diag(t0)
         v = _values(d)
-        assert int(v["frames_received"]) > 200 and int(v["frames_dropped"]) == 0
+        assert int(v["frames_received"]) > 200
+        # over a pty a frame is lost only when the reader falls behind and the buffer overflows
+        assert int(v["frames_dropped"]) <= emu.snapshot()["tx_overflow"]
         assert int(v["bad_crc"]) == 0 and float(v["latency_median_ms"]) > 0
         assert int(v["bad_commands"]) == 1
         assert "watchdog" in d.message  # the device cut the motor

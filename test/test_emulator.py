@@ -251,7 +251,7 @@ def test_pty_watchdog_stops_the_motor_when_commands_stop(emulator):
     assert emulator.snapshot()["status"] & pr.Status.WATCHDOG
 
 
-def test_pty_reopen_starts_a_new_session(emulator):
+def test_pty_reopen_starts_a_new_connection(emulator):
     for _ in range(2):
         with serial.Serial(emulator.port, timeout=0.01) as port:
             port.reset_input_buffer()

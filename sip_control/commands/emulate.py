@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
             if args.duration and t >= args.duration:
                 break
             if emu.device.hold:
-                if t_hello is None and emu.device.session:
+                if t_hello is None and emu.device.connected:
                     t_hello = t
                 if t_hello is not None and t - t_hello >= args.hold:
                     emu.device.hold = False
