@@ -386,7 +386,8 @@ class Emulator:
     port : str
         Path of the pty's slave, for the host to open.
     tx_overflow : int
-        Frames dropped because nobody reads the port (its buffer is full).
+        Frames dropped or truncated because nobody reads the port (its
+        buffer is full).
     on_frame : callable, optional
         ``on_frame(kind, message, t)`` is called on the thread for every
         valid :class:`~sip_plant.protocol.Command` applied (``"rx"``) and
@@ -437,7 +438,8 @@ class Emulator:
 
     def _write(self, data: bytes) -> None:
         try:
-            os.write(self._master, data)
+            if os.write(self._master, data) < len(data):
+                self.tx_overflow += 1  # truncated: the host's decoder drops it, the next frame resyncs
         except BlockingIOError:
             self.tx_overflow += 1
         except OSError as e:
