@@ -25,6 +25,7 @@ MAPS = [
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="docs/results.md", help="the report (default docs/results.md)")
     p.add_argument("--figures", default="docs/figures", help="directory of the figures")
+    p.add_argument("--work", default="runs/report", help="directory of the bags of the runs (default runs/report)")
     p.add_argument("--n", type=int, default=121, help="grid points per axis of the maps (default 121)")
     p.add_argument("--step", type=float, default=0.01, help="angle resolution of section 3.3, deg")
     p.add_argument("--quick", action="store_true", help="small grids and coarse steps (a smoke run)")
@@ -209,8 +210,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     fig_dir = Path(args.figures)
     fig_dir.mkdir(parents=True, exist_ok=True)
-    work = fig_dir / ".work"
-    work.mkdir(exist_ok=True)
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     n = 31 if args.quick else args.n
     step = 0.25 if args.quick else args.step
