@@ -192,9 +192,15 @@ class PlantBridgeNode(Node):
                 continue
             with self.lock:
                 samples = self.link.receive(data, time.monotonic())
-            if self.started:
+            if not self.started:
+                continue
+            try:
                 for sample in samples:
                     self.publish_sample(sample)
+            except Exception:
+                if not self.context.ok():  # Ctrl-C shut the context down under this thread
+                    return
+                raise
 
     def publish_sample(self, sample: Sample) -> None:
         t = stamp_to_sec(self.get_clock().now().to_msg())
