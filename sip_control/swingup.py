@@ -190,6 +190,7 @@ class _Law:
         for k, v in values.items():
             setattr(self, k, v)
         self.gains = values
+        self._adapt_state: tuple[np.ndarray, ...] | None = None
 
     @classmethod
     def check(cls, gains: dict[str, Any]) -> dict[str, float]:
@@ -214,6 +215,54 @@ class _Law:
 
     def voltage(self, X: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def target(self, X: np.ndarray) -> np.ndarray | float:
+        """The energy target for the state(s) ``X`` (J); adapted once per swing if ``adapt > 0``.
+
+        With ``adapt = 0`` it is ``E_ref``. Otherwise the law keeps, per
+        trajectory, a target that starts at ``E_ref`` and is corrected from
+        what the pendulum does, so that an error of the model's ``lp`` or
+        ``Mp`` (which shifts the true energy at a given computed ``Ep``)
+        does not leave it short of the top or passing it too fast:
+
+        - a turning point in the upper half (``cos alpha > 0``,
+          ``alphadot`` changes sign) after a passage through the bottom
+          (``cos alpha < -0.9``) with ``Ep`` within ``0.05 J`` of the target
+          means the pendulum fell short by the potential energy
+          ``Mp lp g (1 - cos alpha)``: the target rises by ``adapt`` times that;
+        - a passage through upright faster than ``1.5 sqrt(2 E_ref / Jp)``
+          means it has too much: the target falls by ``adapt`` times
+          ``1/2 Jp alphadot^2 - E_ref``.
+
+        One correction per swing (the pendulum must pass the bottom at the
+        target energy in between); the target stays within
+        ``E_ref +- 0.3 J``. The law is then stateful: call it with the
+        states of one run in order (as the node and the simulations do); a
+        batch of a new shape starts afresh.
+        """
+        if self.adapt == 0.0:
+            return self.E_ref
+        p = self.p
+        al, ad = X[..., 1], X[..., 3]
+        c = np.cos(al)
+        st = self._adapt_state
+        if st is None or st[0].shape != np.shape(al):
+            st = (np.full(np.shape(al), self.E_ref), np.array(ad, dtype=float), np.array(np.sin(al)),
+                  np.zeros(np.shape(al), dtype=bool))
+        Et, ad_prev, s_prev, armed = st
+        s = np.sin(al)
+        Ep = pendulum_energy(X, p)
+        bottom = c < -0.9
+        armed = np.where(bottom, np.abs(Ep - Et) < 0.05, armed)
+        short = armed & (c > 0) & (ad * ad_prev < 0)
+        fast_rate = 1.5 * math.sqrt(2.0 * max(self.E_ref, 1e-3) / p.Jp)
+        over = armed & (c > 0) & (s * s_prev < 0) & (np.abs(ad) > fast_rate)
+        Et = np.where(short, Et + self.adapt * p.Mp * p.lp * p.g * (1.0 - c), Et)
+        Et = np.where(over, Et - self.adapt * (0.5 * p.Jp * ad**2 - self.E_ref), Et)
+        Et = np.clip(Et, self.E_ref - 0.3, self.E_ref + 0.3)
+        armed = armed & ~(short | over)
+        self._adapt_state = (Et, np.array(ad, dtype=float), s, armed)
+        return Et if np.ndim(Et) else float(Et)
 
     def __call__(self, X: np.ndarray) -> np.ndarray | float:
         """Motor voltage (V) for a state ``(4,)`` or a batch ``(N, 4)``; not saturated."""
@@ -258,6 +307,8 @@ class EnergySwingup(_Law):
     GAINS = {
         "mu": _Gain(4.0, "-", "energy gain, per Mp lp"),
         "E_ref": _Gain(0.0, "J", "energy the pendulum is brought to", -1.0, 1.0),
+        "adapt": _Gain(0.0, "-", "correction of the energy target per swing (0: fixed E_ref)", 0.0, 1.0,
+                       low_open=False, high_open=False),
         "eta": _Gain(0.9, "-", "fraction of the usable track in sg(X)", 0.0, 1.0),
         "a_max": _Gain(3.0, "m/s^2", "largest cart acceleration asked for; the braking in sg(X)"),
         "rho": _Gain(0.5, "-", "braking assumed for the stopping point, fraction of a_max", 0.0, 1.0,
@@ -266,7 +317,7 @@ class EnergySwingup(_Law):
 
     def acceleration(self, X: np.ndarray) -> np.ndarray:
         """The cart acceleration the law asks for (m/s^2)."""
-        Ep = pendulum_energy(X, self.p) - self.E_ref
+        Ep = pendulum_energy(X, self.p) - self.target(X)
         aE = np.minimum(self.mu * np.abs(Ep) / (self.p.Mp * self.p.lp), self.a_max)
         brake = self.rho * self.a_max
         A = np.where(outer_zone(X, self.track, self.eta, brake), self.a_max, aE)
@@ -310,8 +361,10 @@ class DampedSwingup(_Law):
     GAINS = {
         "mu1": _Gain(4.8, "-", "energy gain, per Mp lp"),
         "E_ref": _Gain(0.05, "J", "energy the pendulum is brought to", -1.0, 1.0),
+        "adapt": _Gain(0.5, "-", "correction of the energy target per swing (0: fixed E_ref)", 0.0, 1.0,
+                       low_open=False, high_open=False),
         "mu2": _Gain(0.6, "1/s", "cart velocity feedback", 0.0, low_open=False),
-        "mu3": _Gain(0.0115, "1/s^2", "cart position feedback", 0.0, low_open=False),
+        "mu3": _Gain(0.5, "1/s^2", "cart position feedback (the seed: 0.0115)", 0.0, low_open=False),
         "eta": _Gain(0.6, "-", "free fraction of the track in sg(X)", 0.0, 1.0),
         "c_min": _Gain(0.2, "-", "floor of |cos alpha| in the Bp compensation", 0.0, 1.0, high_open=False),
         "a_max": _Gain(3.0, "m/s^2", "largest energy-pumping acceleration; the braking in sg(X)"),
@@ -322,7 +375,7 @@ class DampedSwingup(_Law):
     def acceleration(self, X: np.ndarray) -> np.ndarray:
         """The cart acceleration the law asks for (m/s^2)."""
         p = self.p
-        Ep = pendulum_energy(X, p) - self.E_ref
+        Ep = pendulum_energy(X, p) - self.target(X)
         x, al, xd, ad = X[..., 0], X[..., 1], X[..., 2], X[..., 3]
         loss = p.Bp * np.abs(ad) / (p.Mp * p.lp * np.maximum(np.abs(np.cos(al)), self.c_min))
         aE = np.minimum(self.mu1 * np.abs(Ep) / (p.Mp * p.lp), self.a_max) + loss
@@ -374,14 +427,17 @@ class RobustSwingup(_Law):
     GAINS = {
         "mu": _Gain(4.0, "-", "energy gain, per Mp lp"),
         "E_ref": _Gain(0.05, "J", "energy the pendulum is brought to", -1.0, 1.0),
+        "adapt": _Gain(0.5, "-", "correction of the energy target per swing (0: fixed E_ref)", 0.0, 1.0,
+                       low_open=False, high_open=False),
         "eta": _Gain(0.9, "-", "free fraction of the usable track", 0.0, 1.0),
         "kappa": _Gain(1000.0, "1/s^4", "weight of the track penalty in V"),
         "rho": _Gain(0.5, "-", "braking assumed for the stopping point, fraction of a_max", 0.0, 1.0),
         "a_max": _Gain(3.0, "m/s^2", "largest cart acceleration asked for"),
     }
 
-    def _terms(self, X: np.ndarray) -> tuple[np.ndarray, ...]:
-        e = (pendulum_energy(X, self.p) - self.E_ref) / (self.p.Mp * self.p.lp)
+    def _terms(self, X: np.ndarray, Et: np.ndarray | float | None = None) -> tuple[np.ndarray, ...]:
+        Et = self.E_ref if Et is None else Et
+        e = (pendulum_energy(X, self.p) - Et) / (self.p.Mp * self.p.lp)
         x, xd = X[..., 0], X[..., 2]
         brake = self.rho * self.a_max
         sigma = x + xd * np.abs(xd) / (2.0 * brake)
@@ -395,7 +451,7 @@ class RobustSwingup(_Law):
 
     def acceleration(self, X: np.ndarray) -> np.ndarray:
         """The cart acceleration the law asks for (m/s^2)."""
-        e, z, sigma, brake = self._terms(X)
+        e, z, sigma, brake = self._terms(X, self.target(X))
         al, xd, ad = X[..., 1], X[..., 2], X[..., 3]
         w = e * np.cos(al) * ad + self.kappa * z * _sign(sigma) * np.abs(xd) / brake
         A = np.where(z > 0.0, self.a_max, np.minimum(self.mu * np.abs(e), self.a_max))

@@ -48,7 +48,8 @@ def test_laws_and_defaults():
     assert SWINGUP_LAWS == ("energy", "robust", "damped")
     assert DEFAULT_GAINS["energy"]["mu"] == 4.0 and DEFAULT_GAINS["energy"]["eta"] == 0.9
     d = DEFAULT_GAINS["damped"]
-    assert (d["mu1"], d["mu2"], d["mu3"], d["eta"]) == (4.8, 0.6, 0.0115, 0.6)
+    assert (d["mu1"], d["mu2"], d["eta"]) == (4.8, 0.6, 0.6)  # the seed's; mu3 0.5 instead of 0.0115
+    assert d["mu3"] == 0.5
     assert DEFAULT_GAINS["energy"]["track"] == SupervisorConfig().soft_limit
 
 
@@ -89,11 +90,12 @@ def test_gains_are_used():
 
 @pytest.mark.parametrize("law", SWINGUP_LAWS)
 def test_batch_equals_single(law):
-    u = make_swingup(law, P)
     X = _random_states(64)
-    batch = u(X)
+    batch = make_swingup(law, P)(X)
     assert batch.shape == (64,)
-    assert np.allclose(batch, [u(Xi) for Xi in X], rtol=0, atol=1e-12)
+    # the adaptive energy target keeps state per trajectory: one fresh law per single state
+    assert np.allclose(batch, [make_swingup(law, P)(Xi) for Xi in X], rtol=0, atol=1e-12)
+    u = make_swingup(law, P)
     assert isinstance(u(X[0]), float)
     with pytest.raises(ValueError):
         u(np.zeros(3))
@@ -229,6 +231,27 @@ def test_encoders_quantize_and_differentiate():
     for k in range(1, 400):
         Y = enc(X + np.array([[0.5 * k * 2e-3, 0.0, 0.0, 0.0]]))
     assert Y[0, 2] == pytest.approx(0.5, rel=0.02)
+
+
+def test_energy_target_adapts_to_a_short_swing():
+    """A turning point short of upright after a bottom passage at the target raises the target."""
+    u = make_swingup("damped", P, adapt=0.5, E_ref=0.05)
+    a = 0.5  # rad from upright
+    deficit = P.Mp * P.lp * P.g * (1 - math.cos(a))
+    w_bottom = math.sqrt(2 * (0.05 + 2 * P.Mp * P.lp * P.g) / P.Jp)  # Ep = E_ref at the bottom
+    bottom = np.array([0.0, math.pi, 0.0, w_bottom])
+    rising = np.array([0.0, a, 0.0, 0.01])
+    turned = np.array([0.0, a, 0.0, -0.01])
+    assert u.target(bottom) == pytest.approx(0.05)
+    assert u.target(rising) == pytest.approx(0.05)
+    assert u.target(turned) == pytest.approx(0.05 + 0.5 * deficit)
+    # no second correction before the pendulum has passed the bottom again
+    assert u.target(rising) == pytest.approx(0.05 + 0.5 * deficit)
+    # without the bottom passage at the target energy, no correction
+    v = make_swingup("damped", P, adapt=0.5, E_ref=0.05)
+    for X in (np.array([0.0, math.pi, 0.0, 0.0]), rising, turned):
+        assert v.target(X) == pytest.approx(0.05)
+    assert make_swingup("energy", P).target(turned) == 0.0
 
 
 def test_perturbed_params_within_spread():
