@@ -10,12 +10,15 @@ bridge's) is 0.25 s instead of 0.05 s (0.1 s) and its controller timeout 1 s:
 the emulator is a Python process sharing a loaded two-core machine with the
 nodes, and its state frames then come with gaps longer than a real board's.
 For the same reason the emulator runs at a higher priority (``--nice -10``,
-where permitted): a real board does not share the host's processor.
+where permitted: a real board does not share the host's processor), and the
+nodes of the loop a little above the machine's other work (nice -5), as a
+control loop on a real host would.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -32,12 +35,20 @@ RATE = 250.0  # Hz: four Python processes at 500 Hz overload a shared two-core m
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
+def _ahead() -> None:
+    """Run a node of the loop ahead of the machine's other work, where permitted."""
+    try:
+        os.nice(-5)
+    except OSError:
+        pass
+
+
 def _node(env, module: str, *params: str) -> subprocess.Popen:
     argv = [sys.executable, "-m", module, "--ros-args", "--params-file", PARAMS]
     for p in params:
         argv += ["-p", p]
     return subprocess.Popen(argv, cwd=REPO, env={**env, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+                            stderr=subprocess.STDOUT, text=True, preexec_fn=_ahead)
 
 
 class ModeWatch:
