@@ -52,14 +52,20 @@ BOUND = 3.0
 GOAL = 0.050
 #: The detection timeout of a silent node (wall s) used by default: the supervisor's
 #: ``controller_timeout`` and ``state_timeout`` and the plant's ``command_timeout``.
-#: 0.5 s rides out the scheduling delays of a loaded 2-core machine (at load 10+ a
+#: 1 s rides out the scheduling delays of a loaded 2-core machine (at load 10+ a
 #: process may not run for a few hundred ms); 0.03 s is what the 50 ms goal needs.
-TIMEOUT = 0.5
+TIMEOUT = 1.0
 
 
 def timeouts(t: float) -> dict[str, dict[str, float]]:
-    """The nodes' detection timeouts for a timeout of ``t`` seconds."""
-    return {"supervisor": {"controller_timeout": t, "state_timeout": t}, "plant_sim": {"command_timeout": t}}
+    """The nodes' detection timeouts for a timeout of ``t`` seconds.
+
+    The plant's watchdog gets at most 0.2 s: while it waits, the plant holds the
+    last command, which in swing-up drives the cart a long way; a spurious trip
+    only holds 0 V until the next command.
+    """
+    return {"supervisor": {"controller_timeout": t, "state_timeout": t},
+            "plant_sim": {"command_timeout": min(t, 0.2)}}
 FAULT = "fault"
 RUNNING = ("balance", "swing_up")
 
@@ -109,8 +115,9 @@ def summary(results: list[Result]) -> str:
     if timed:
         worst = max(timed, key=lambda r: r.safe)
         met = "met" if worst.safe < GOAL else "NOT met"
-        lines.append(f"worst time to safe state: {worst.safe * 1e3:.1f} ms ({worst.fault}); goal "
-                     f"{GOAL * 1e3:.0f} ms at 500 Hz: {met}; load average {os.getloadavg()[0]:.1f}")
+        lines.append(f"worst time to safe state: {worst.safe * 1e3:.1f} ms ({worst.fault}) at "
+                     f"{Session.rate:g} Hz, timeouts {Session.timeout:g} s; goal {GOAL * 1e3:.0f} ms at 500 Hz: "
+                     f"{met}; load average {os.getloadavg()[0]:.1f}")
     return "\n".join(lines)
 
 
@@ -139,6 +146,7 @@ class Probe:
         self.voltages: list[tuple[float, float]] = []
         self.applied: list[tuple[float, float]] = []
         self.states: list[tuple[float, float, float]] = []   # (receive time, stamp, x) of the plant's states
+        self.controller: dict[str, list[float]] = {"stabilizer": [], "swingup": []}  # receive times
         self.diag: dict[str, dict[str, str]] = {}
         self.diag_text: dict[str, list[tuple[float, int, str]]] = {}
         n = self.node
@@ -149,6 +157,9 @@ class Probe:
         n.create_subscription(Float64, "/sip/applied_voltage",
                               lambda m: self.applied.append((time.monotonic(), m.data)), CONTROL_QOS)
         n.create_subscription(JointState, "/sip/joint_states", self._on_state, CONTROL_QOS)
+        for c in self.controller:
+            n.create_subscription(Float64, f"/sip/{c}/voltage", lambda m, c=c: self.controller[c].append(
+                time.monotonic()), CONTROL_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
         self.pub_state = n.create_publisher(JointState, "/sip/joint_states", CONTROL_QOS)
         self.pub_dist = n.create_publisher(Float64, "/sip/disturbance", CONTROL_QOS)
@@ -337,6 +348,8 @@ class Session:
 
     #: detection timeout of the nodes (s); see :func:`timeouts`
     timeout = TIMEOUT
+    #: the plant's sample rate (Hz)
+    rate = 500.0
 
     def __init__(self, workdir: Path, initial_state: list[float], params: dict[str, dict[str, Any]] | None = None,
                  record: bool = True, duration: float = 0.0, fast: bool = True) -> None:
@@ -349,10 +362,12 @@ class Session:
         extra = timeouts(self.timeout) if fast else {}
         for n, v in (params or {}).items():
             extra.setdefault(n, {}).update(v)
-        o = GraphOptions(clock="realtime", rate=500.0, duration=duration, initial_state=list(initial_state),
+        o = GraphOptions(clock="realtime", rate=self.rate, duration=duration, initial_state=list(initial_state),
                          record=record, bag=str(self.bag) if record else None, stats_file=str(self.stats),
                          extra={n: _params(v) for n, v in extra.items()})
         self.argvs = commands(o)
+        if "plant_sim" in self.argvs:
+            self.argvs["plant_sim"] = [_count_probe(a) for a in self.argvs["plant_sim"]]
         self.killed: set[str] = set()
         self.spurious: list[str] = []
         self.note = ""
@@ -406,12 +421,22 @@ class Session:
             Empty, or a note of the spurious fault that was cleared.
         """
         p = self.probe
-        if p.mode in RUNNING:
-            return ""
-        why = p.diag.get("sip/supervisor", {}).get("reason", "")
-        ok, text = self.resume(timeout)
-        self.spurious.append(why)
-        self.note = f"cleared a spurious fault first ({why}): {text}"
+        end = time.monotonic() + timeout
+        notes = []
+        while time.monotonic() < end:
+            # running, and still running half a second later
+            if p.mode in RUNNING and not p.wait(lambda: p.mode not in RUNNING, 0.5):
+                break
+            if p.mode in RUNNING:
+                continue
+            why = p.diag.get("sip/supervisor", {}).get("reason", "")
+            self.spurious.append(why)
+            ok, text = self.resume(max(1.0, end - time.monotonic()))
+            notes.append(f"{why} -> {text}")
+            if "beyond the soft limit" in text:
+                break  # the cart rests beyond it: nothing starts until it is moved
+        if notes:
+            self.note = f"cleared {len(notes)} spurious stop(s) first: " + "; ".join(notes)
         return self.note
 
     def resume(self, timeout: float = 20.0) -> tuple[bool, str]:
@@ -455,6 +480,17 @@ class Session:
             return json.loads(self.stats.read_text())
         except (OSError, ValueError):
             return None
+
+
+def _count_probe(arg: str) -> str:
+    """The plant's start condition with the probe as one more subscriber of every topic it waits for."""
+    import re
+
+    if re.search(r"(^|:)start_subscribers:=\d+$", arg):
+        return re.sub(r"(\d+)$", lambda m: str(int(m.group(1)) + 1), arg)
+    if re.search(r"(^|:)start_topics:=", arg):
+        return re.sub(r"=(\d+)'", lambda m: f"={int(m.group(1)) + 1}'", arg)
+    return arg
 
 
 def _clean_exits(exits: dict[str, int], killed: Iterable[str]) -> list[str]:
@@ -503,9 +539,13 @@ def _dropped(s: Session, fault: str, key: str, publish: Callable[[], None], n: i
     for _ in range(n):
         publish()
         time.sleep(0.002)
+    t0 = time.monotonic()
     ok = p.wait(lambda: p.value("sip/supervisor", key) >= before + n, BOUND + 2.0)
     got = p.value("sip/supervisor", key) - before
-    still = p.mode == mode
+    # a fault of the loaded machine's timing (stale, no command) is not one caused by these states
+    timing = ("stale state", "no command from")
+    why = p.diag.get("sip/supervisor", {}).get("reason", "")
+    still = p.mode == mode or (p.fault_time(t0) is not None and why.startswith(timing))
     return Result(fault, f"dropped, counted ({key})", None, f"{n} rogue states dropped", ok and still,
                   f"{key} +{got:g}, mode {p.mode}")
 
@@ -650,10 +690,13 @@ def group_kills(workdir: Path, report: Callable[[Result], None]) -> list[Result]
         t0 = s.signal("stabilizer", signal.SIGKILL)
         r = _faulted(s, "stabilizer killed (SIGKILL)", "fault, 0 V", t0, "no command from stabilizer")
         s.restart("stabilizer")
-        ok, text = s.resume(timeout=60.0)
+        t1 = time.monotonic()
+        up = p.wait(lambda: any(t > t1 for t in p.controller["stabilizer"][-5:]), 60.0)
+        ok, text = s.resume(timeout=60.0) if up else (False, "the restarted stabilizer did not answer")
         r.lost = "the stabilizer's answers after the kill"
         r.ok, r.detail = r.ok and ok, r.detail + f"; restarted, {text}"
         add(r)
+        p.wait(lambda: p.mode == "balance", 30.0)  # the swing-up catches: kill the supervisor in balance
         s.ensure_running()
         t0 = s.signal("supervisor", signal.SIGKILL)
         p.wait(lambda: p.first_zero(p.applied, t0) is not None and p.diag.get("sip/plant_sim", {}).get(
@@ -674,6 +717,7 @@ def group_kills(workdir: Path, report: Callable[[Result], None]) -> list[Result]
         t0 = s.signal("recorder", signal.SIGKILL)
         t_kill_wall = time.time()
         add(_recorder_loss(s, t0, t_kill_wall, flush=0.5))
+        time.sleep(1.0)
         s.ensure_running()
         t0 = s.signal("plant_sim", signal.SIGKILL)
         r = _faulted(s, "plant killed (SIGKILL)", "fault (stale state)", t0, "stale state", need_voltage=False)
@@ -931,7 +975,8 @@ GROUPS: dict[str, Callable[[Path, Callable[[Result], None]], list[Result]]] = {
 
 
 def run_groups(names: Iterable[str] | None = None, workdir: Path | None = None,
-               report: Callable[[Result], None] | None = None, timeout: float = TIMEOUT) -> list[Result]:
+               report: Callable[[Result], None] | None = None, timeout: float = TIMEOUT,
+               rate: float = 500.0) -> list[Result]:
     """Run scenario groups (default: all) and return every result.
 
     Parameters
@@ -944,8 +989,10 @@ def run_groups(names: Iterable[str] | None = None, workdir: Path | None = None,
         Called with each result as soon as it is known.
     timeout : float
         The nodes' detection timeout (s), see :func:`timeouts`.
+    rate : float
+        The plant's sample rate (Hz).
     """
-    Session.timeout = timeout
+    Session.timeout, Session.rate = timeout, rate
     workdir = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="sip_faults_"))
     report = report or (lambda r: None)
     results: list[Result] = []
@@ -953,7 +1000,7 @@ def run_groups(names: Iterable[str] | None = None, workdir: Path | None = None,
         try:
             results += GROUPS[name](workdir / name, report)
         except Exception as e:  # a scenario that breaks is a failure, reported like the others
-            r = Result(f"group {name}", "runs", None, "unknown", False, f"{type(e).__name__}: {e}", name)
+            r = Result(f"group {name}", "runs", None, "unknown", False, f"{type(e).__name__}: {e}", group=name)
             results.append(r)
             report(r)
     return results

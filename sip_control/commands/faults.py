@@ -23,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=TIMEOUT,
                         help=f"detection timeout of a silent node (s): the supervisor's controller_timeout and "
                              f"state_timeout, the plant's command_timeout (default {TIMEOUT})")
+    parser.add_argument("--rate", type=float, default=500.0, help="the plant's sample rate (Hz, default 500)")
     parser.add_argument("--workdir", help="keep logs and bags here (default: a temporary directory)")
 
 
@@ -30,10 +31,11 @@ def run(args: argparse.Namespace) -> int:
     """``sip faults``."""
     from sip_control.faults import format_result, run_groups, summary
 
-    if not args.timeout > 0:
-        print(f"sip faults: --timeout must be > 0, got {args.timeout}", file=sys.stderr)
-        return 2
+    for name in ("timeout", "rate"):
+        if not getattr(args, name) > 0:
+            print(f"sip faults: --{name} must be > 0, got {getattr(args, name)}", file=sys.stderr)
+            return 2
     results = run_groups(args.only, args.workdir, lambda r: print(format_result(r), flush=True),
-                         timeout=args.timeout)
+                         timeout=args.timeout, rate=args.rate)
     print(summary(results))
     return 0 if results and all(r.ok for r in results) else 1
