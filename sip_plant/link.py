@@ -18,12 +18,10 @@ import numpy as np
 
 from . import protocol as pr
 from .model import wrap_angle
+from .sensing import CART_RESOLUTION, PENDULUM_RESOLUTION  # Quanser IP02 encoders (MODEL.md)
 
 __all__ = ["VelocityEstimator", "Sample", "HostLink", "CART_RESOLUTION", "PENDULUM_RESOLUTION", "DEFAULT_CUTOFF"]
 
-#: Quanser IP02 encoder resolutions (MODEL.md): m/count and rad/count.
-CART_RESOLUTION = 2.275e-5
-PENDULUM_RESOLUTION = 2 * math.pi / 4096
 
 _MAX_GAP = 0.1  # s of device time after which the velocity filter restarts
 #: Default cut-off of the velocity filter (Hz), a compromise. With the IP02's

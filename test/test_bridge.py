@@ -334,8 +334,9 @@ def test_bridge_node_against_the_emulator(ros_env, tmp_path):
         probe.pub.publish(probe.Float64(data=math.nan))
 
         # commands stop: the device watchdog cuts the motor within its time
-        probe.spin(0.4)
         dev = emu.device
+        # (on a loaded machine, commands published earlier may still be on their way)
+        assert probe.wait_for(lambda: time.monotonic() - dev._last_cmd > 0.3, 10)
         t_last = dev._last_cmd
         hist = [h for h in list(dev.history) if h[0] > t_last]
         driven = [h[0] for h in hist if h[1] != 0.0]
@@ -377,6 +378,17 @@ def test_bridge_node_against_the_emulator(ros_env, tmp_path):
         bad = int(v["bad_crc"]) + int(v["bad_cobs"]) + int(v["bad_length"]) - bad0
         assert damaged <= bad <= damaged + over
         assert lost + damaged <= int(v["frames_dropped"]) - dropped0 <= lost + damaged + over
+
+        # a second publisher on /sip/voltage: whose command is it? the motor is kept off
+        second = probe.node.create_publisher(probe.Float64, "/sip/voltage", 10)
+        t0 = time.monotonic()
+        assert probe.wait_for(lambda: probe.last_diag(t0) is not None
+                              and "publishers on /sip/voltage" in probe.last_diag(t0).message, 6, voltage=2.0)
+        probe.spin(0.3, voltage=2.0)
+        snap = emu.snapshot()
+        assert snap["voltage"] == 0.0 and not snap["status"] & pr.Status.MOTOR_ENABLED
+        probe.node.destroy_publisher(second)
+        assert probe.wait_for(lambda: emu.snapshot()["voltage"] == np.float32(2.0), 6, voltage=2.0)
 
         # the device stops sending: no more states, an error in /diagnostics
         dev.faults.silent = True

@@ -7,7 +7,9 @@ device, stamped with the node's clock at reception; effort ``[Fc, 0]`` with
 voltage the device reports applied, one per state) and ``/diagnostics``
 (``sip/plant_bridge``, 1 Hz: link quality and device status); subscribes
 ``/sip/voltage`` (each message is sent as one COMMAND; nothing is sent on
-its own, so the device watchdog stops the motor when the controller stops)
+its own, so the device watchdog stops the motor when the controller stops;
+as for ``plant_sim`` the topic must have one publisher, and while it has
+more every command is sent as 0 V with the amplifier disabled)
 and ``/sip/disturbance`` (counted and ignored: hardware is disturbed by
 hand).
 
@@ -115,6 +117,7 @@ class PlantBridgeNode(Node):
         self.bad_commands = 0
         self.disturbances = 0
         self.published = 0
+        self.n_voltage_pubs = 0  # publishers of /sip/voltage; more than one: the motor is off
         self._last_open = -math.inf
         self._running = True
 
@@ -215,8 +218,9 @@ class PlantBridgeNode(Node):
         if u is None:
             self.bad_commands += 1
             return
+        enable = self.n_voltage_pubs <= 1
         with self.lock:
-            data = self.link.command(u, time.monotonic())
+            data = self.link.command(u if enable else 0.0, time.monotonic(), enable)
         self.write(data)
 
     def on_disturbance(self, msg: Float64) -> None:
@@ -241,7 +245,18 @@ class PlantBridgeNode(Node):
             self._t_start = now
             self.get_logger().info("graph connected: publishing states")
 
+    def count_voltage_publishers(self) -> None:
+        """``/sip/voltage`` must have one publisher, as for plant_sim; with more the motor is off."""
+        n = self.count_publishers("/sip/voltage")
+        if n != self.n_voltage_pubs:
+            if n > 1:
+                self.get_logger().error(f"{n} publishers on /sip/voltage (expected 1): motor off")
+            elif self.n_voltage_pubs > 1:
+                self.get_logger().info(f"{n} publisher(s) on /sip/voltage again: commands forwarded")
+            self.n_voltage_pubs = n
+
     def housekeeping(self) -> None:
+        self.count_voltage_publishers()
         if not self.started:
             self.wait_for_graph()
         elif self.duration > 0 and time.monotonic() - self._t_start >= self.duration:
@@ -266,10 +281,13 @@ class PlantBridgeNode(Node):
             values = self.link.figures(now)
         if self.serial is None and self.port_error:
             level, text = "error", self.port_error
+        elif self.n_voltage_pubs > 1:
+            level, text = "error", f"{self.n_voltage_pubs} publishers on /sip/voltage: motor off"
         elif not self.started and level != "error":
             level, text = "warn", "waiting for the graph before publishing states"
         values.update(port=self.port_path, port_failures=self.port_failures, write_failures=self.write_failures,
-                      bad_commands=self.bad_commands, published=self.published, disturbances_ignored=self.disturbances)
+                      bad_commands=self.bad_commands, published=self.published, disturbances_ignored=self.disturbances,
+                      voltage_publishers=self.n_voltage_pubs)
         hw = str(values.get("device_id", self.port_path))
         t = stamp_to_sec(self.get_clock().now().to_msg())
         self.pub_diag.publish(diagnostic_array(t, "sip/plant_bridge", LEVELS[level], text, values, hardware_id=hw))
