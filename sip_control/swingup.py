@@ -430,7 +430,7 @@ class RobustSwingup(_Law):
         "adapt": _Gain(0.5, "-", "correction of the energy target per swing (0: fixed E_ref)", 0.0, 1.0,
                        low_open=False, high_open=False),
         "eta": _Gain(0.9, "-", "free fraction of the usable track", 0.0, 1.0),
-        "kappa": _Gain(1000.0, "1/s^4", "weight of the track penalty in V"),
+        "kappa": _Gain(1e4, "1/s^4", "weight of the track penalty in V"),
         "rho": _Gain(0.5, "-", "braking assumed for the stopping point, fraction of a_max", 0.0, 1.0),
         "a_max": _Gain(3.0, "m/s^2", "largest cart acceleration asked for"),
     }
