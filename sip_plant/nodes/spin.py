@@ -47,6 +47,10 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        if rclpy.ok():
+            raise
+        # SIGINT shut the context down while a message was being taken: a clean stop all the same
     except (ValueError, ParameterException) as e:  # e.g. a value of the wrong type in the params file
         print(f"error: {e}", file=sys.stderr)
         status = 2
