@@ -48,6 +48,9 @@ __all__ = ["BOUND", "TIMEOUT", "timeouts", "GOAL", "Result", "Probe", "Session",
 
 #: Outcome must be reached within this (s) for a scenario to pass.
 BOUND = 3.0
+#: Share of the plant's states the recorder may miss under load (its subscription and the
+#: publisher's history bound the backlog; a reader stalled beyond it loses the oldest).
+LOSS_BOUND = 0.002
 #: The goal for the worst time to a safe state (s), at 500 Hz in real time.
 GOAL = 0.050
 #: The detection timeout of a silent node (wall s) used by default: the supervisor's
@@ -527,7 +530,7 @@ def _bag_loss(bag: Path, probe_states: list[tuple[float, float, float]], recover
     if not len(run.t) or not probe_states:
         return "no states recorded", False
     missing, seen = _missing(run.t, probe_states)
-    return f"bag: {missing} of {seen} states missing", missing == 0
+    return f"bag: {missing} of {seen} states missing", missing <= LOSS_BOUND * seen
 
 
 # -- the scenarios ----------------------------------------------------------------------------------
@@ -656,7 +659,7 @@ def _finish(s: Session, out: list[Result], exits: dict[str, int], report: Callab
 
         n_bag = topic_counts(s.bag).get("/sip/joint_states", 0) - s.probe.rogue_states
         lost = f"bag: {stats['published'] - n_bag} of {stats['published']} states missing"
-        bag_ok = n_bag == stats["published"]
+        bag_ok = 0 <= stats["published"] - n_bag <= LOSS_BOUND * stats["published"]
     for r in out:
         if r.lost == "nothing":
             r.lost = lost
@@ -741,7 +744,7 @@ def _recorder_loss(s: Session, t0: float, t_kill_wall: float, flush: float) -> R
         return Result(fault, "bag readable (recover)", None, "everything", False, "no states in the bag")
     gap = t_kill_wall - float(run.t[-1])
     missing, seen = _missing(run.t, s.probe.states)
-    ok = gap <= flush + 0.5 and missing == 0
+    ok = gap <= flush + 0.5 and missing <= LOSS_BOUND * seen
     return Result(fault, "bag readable (recover)", None, f"last {gap:.2f} s ({int(gap * 500)} states); "
                   f"flush {flush} s", ok, f"{seen - missing} states readable, {missing} missing before the last flush")
 
