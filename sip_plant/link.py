@@ -18,12 +18,11 @@ import numpy as np
 
 from . import protocol as pr
 from .model import wrap_angle
-from .sensing import CART_RESOLUTION, PENDULUM_RESOLUTION  # Quanser IP02 encoders (MODEL.md)
+from .sensing import CART_RESOLUTION, PENDULUM_RESOLUTION, VelocityEstimator
 
 __all__ = ["VelocityEstimator", "Sample", "HostLink", "CART_RESOLUTION", "PENDULUM_RESOLUTION", "DEFAULT_CUTOFF"]
 
 
-_MAX_GAP = 0.1  # s of device time after which the velocity filter restarts
 #: Default cut-off of the velocity filter (Hz), a compromise. With the IP02's
 #: 4096-count pendulum encoder and the seed's LQR at 500 Hz, balancing lets
 #: quantization noise through to the motor: about 1.3 V rms at 10 Hz, 2.5 V at
@@ -31,68 +30,6 @@ _MAX_GAP = 0.1  # s of device time after which the velocity filter restarts
 #: the energy swing-up (4.17): at 10 Hz the cart then runs into the soft
 #: limit; from 20 Hz up swing-up, catch and balance succeed (``test_bridge``).
 DEFAULT_CUTOFF = 20.0
-
-
-class VelocityEstimator:
-    """Filtered differentiation: a first-order low-pass of the difference quotient.
-
-    For samples ``q_k`` at times ``t_k``::
-
-        v_raw = (q_k - q_{k-1}) / (t_k - t_{k-1})
-        v_k   = v_{k-1} + a (v_raw - v_{k-1}),   a = 1 - exp(-2 pi f_c (t_k - t_{k-1}))
-
-    the exact discretization of ``tau dv/dt = v_raw - v`` with
-    ``tau = 1 / (2 pi f_c)`` for ``v_raw`` held over the interval; its
-    steady-state gain is one, so a ramp is differentiated exactly.
-
-    Parameters
-    ----------
-    cutoff : float
-        Cut-off frequency ``f_c`` (Hz), > 0; ``inf`` gives the raw
-        difference quotient.
-    n : int
-        Number of channels.
-    """
-
-    def __init__(self, cutoff: float, n: int = 2) -> None:
-        if not cutoff > 0:
-            raise ValueError(f"velocity cut-off must be > 0 Hz, got {cutoff!r}")
-        self.cutoff = float(cutoff)
-        self.n = n
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget the history (the next sample gives zero velocity)."""
-        self._q: np.ndarray | None = None
-        self._t = 0.0
-        self.v = np.zeros(self.n)
-
-    def update(self, q: np.ndarray, t: float) -> np.ndarray:
-        """Take a sample; return the velocity estimate.
-
-        Parameters
-        ----------
-        q : array_like, shape (n,)
-            Positions (any unit, continuous: not wrapped).
-        t : float
-            Sample time (s).
-
-        Returns
-        -------
-        ndarray, shape (n,)
-            Velocity (unit of ``q`` per second). After a gap of more than
-            0.1 s, or a time that did not advance, the filter restarts.
-        """
-        q = np.asarray(q, dtype=float)
-        if self._q is None or not 0 < t - self._t <= _MAX_GAP:
-            self.v = np.zeros(self.n)
-        else:
-            h = t - self._t
-            raw = (q - self._q) / h
-            a = 1.0 if math.isinf(self.cutoff) else -math.expm1(-2 * math.pi * self.cutoff * h)
-            self.v = self.v + a * (raw - self.v)
-        self._q, self._t = q, t
-        return self.v.copy()
 
 
 @dataclass

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -21,19 +19,20 @@ def test_positions_are_whole_counts():
 
 def test_rate_of_a_ramp_converges_to_its_slope():
     T = 2e-3
-    enc = Encoders(T, wc=2 * math.pi * 20)
+    enc = Encoders(T, cutoff=20.0)
     Y = np.array([enc(np.array([0.05 * k * T, 0.2 * k * T, 0.0, 0.0])) for k in range(1000)])
     # quantization makes the estimate fluctuate; its mean is the slope
     assert np.mean(Y[500:, 2]) == pytest.approx(0.05, rel=0.02)
     assert np.mean(Y[500:, 3]) == pytest.approx(0.2, rel=0.02)
 
 
-def test_rate_is_continuous_across_the_angle_seam():
+def test_measured_angle_wraps_but_its_rate_does_not_jump():
     T = 2e-3
     enc = Encoders(T, pendulum=0.0, cart=0.0)
-    angles = np.pi - 0.05 + 1.0 * T * np.arange(100)  # crosses +pi at 1 rad/s
-    rates = [enc(np.array([0.0, a, 0.0, 0.0]))[3] for a in angles]
-    assert max(rates[50:]) < 1.1 and min(rates[50:]) > 0.9
+    angles = np.pi - 0.05 + 1.0 * T * np.arange(100)  # the plant's continuous angle crosses pi at 1 rad/s
+    Y = np.array([enc(np.array([0.0, a, 0.0, 0.0])) for a in angles])
+    assert Y[:, 1].max() <= np.pi and Y[-1, 1] < 0  # wrapped to (-pi, pi]
+    assert Y[50:, 3].max() < 1.1 and Y[50:, 3].min() > 0.9
 
 
 def test_batch_and_noise():

@@ -185,7 +185,7 @@ class PlantSimNode(Node):
         if len(schedule) % 2 or not all(math.isfinite(v) for v in schedule):
             raise ValueError(f"disturbance_schedule must be pairs of finite [t, value], got {list(schedule)}")
         self.schedule = sorted(zip(schedule[0::2], schedule[1::2], strict=True))
-        self.encoders = Encoders(self.period, 2 * math.pi * cutoff, noise=noise) if sensing else None
+        self.encoders = Encoders(self.period, cutoff, noise=noise) if sensing else None
 
         self.k = 0                 # index of the last published state
         self.u = 0.0               # held command (V)
