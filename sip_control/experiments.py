@@ -23,7 +23,7 @@ __all__ = ["Experiment", "EXPERIMENTS", "SENSING", "SEED", "run_experiment"]
 
 #: What the simulated plant adds to the model (our assumptions, not the seed's).
 SENSING = {
-    "sensing_cutoff": 8.0,  # Hz: differentiating filter of the rates (about 50 rad/s)
+    "sensing_cutoff": 20.0,  # Hz: the velocity filter, the hardware bridge's default
     "sensing_noise": 0.0,  # counts of position noise before quantization (quantization alone)
     "coulomb": 0.05,  # N of dry friction on the cart
 }
