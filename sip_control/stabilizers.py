@@ -230,7 +230,7 @@ def _monomial_evaluator(expr: sp.Expr) -> Any:
     terms = [(float(c), e) for e, c in sp.Poly(expr, *SYMBOLS).terms()]
 
     def evaluate(X: np.ndarray) -> np.ndarray:
-        cols = [X[:, i] for i in range(4)]
+        cols = [np.ascontiguousarray(X[:, i]) for i in range(4)]  # strided columns are slow
         powers: dict[tuple[int, int], np.ndarray] = {}
 
         def power(i: int, k: int) -> np.ndarray:
