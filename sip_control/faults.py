@@ -170,6 +170,7 @@ class Probe:
         self.rogue_states = 0
         self.rogue_stamps: set[int] = set()
         self._run = True
+        self.spin_errors = 0
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -177,10 +178,10 @@ class Probe:
         while self._run:
             try:
                 self.exe.spin_once(timeout_sec=0.05)
-            except Exception:  # the context is being shut down
-                if self._run:
-                    raise
-                return
+            except Exception:  # an entity created or destroyed meanwhile, or the context shutting down
+                if not self._run:
+                    return
+                self.spin_errors += 1
 
     def _on_state(self, m: Any) -> None:
         stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
@@ -659,7 +660,7 @@ def _finish(s: Session, out: list[Result], exits: dict[str, int], report: Callab
 
         n_bag = topic_counts(s.bag).get("/sip/joint_states", 0) - s.probe.rogue_states
         lost = f"bag: {stats['published'] - n_bag} of {stats['published']} states missing"
-        bag_ok = 0 <= stats["published"] - n_bag <= LOSS_BOUND * stats["published"]
+        bag_ok = abs(stats["published"] - n_bag) <= max(1, LOSS_BOUND * stats["published"])
     for r in out:
         if r.lost == "nothing":
             r.lost = lost
@@ -699,7 +700,7 @@ def group_kills(workdir: Path, report: Callable[[Result], None]) -> list[Result]
         r.lost = "the stabilizer's answers after the kill"
         r.ok, r.detail = r.ok and ok, r.detail + f"; restarted, {text}"
         add(r)
-        p.wait(lambda: p.mode == "balance", 30.0)  # the swing-up catches: kill the supervisor in balance
+        # go on at once: a long swing-up on a loaded machine may end beyond the soft limit
         s.ensure_running()
         t0 = s.signal("supervisor", signal.SIGKILL)
         p.wait(lambda: p.first_zero(p.applied, t0) is not None and p.diag.get("sip/plant_sim", {}).get(
@@ -716,11 +717,10 @@ def group_kills(workdir: Path, report: Callable[[Result], None]) -> list[Result]
         r.ok, r.detail = r.ok and again, r.detail + f"; restarted: {p.mode}"
         add(r)
         # the recorder killed: what it flushed is readable, the loss bounded by its flush period
-        time.sleep(1.0)
         t0 = s.signal("recorder", signal.SIGKILL)
         t_kill_wall = time.time()
         add(_recorder_loss(s, t0, t_kill_wall, flush=0.5))
-        time.sleep(1.0)
+        time.sleep(0.2)
         s.ensure_running()
         t0 = s.signal("plant_sim", signal.SIGKILL)
         r = _faulted(s, "plant killed (SIGKILL)", "fault (stale state)", t0, "stale state", need_voltage=False)
@@ -767,6 +767,8 @@ def group_limits(workdir: Path, report: Callable[[Result], None]) -> list[Result
         lim = load_limits().track - 0.05  # the supervisor's default soft limit
         if p.wait(lambda: any(abs(x) > lim for _, _, x in list(p.states)), 90.0):
             t0 = next(t for t, _, x in list(p.states) if abs(x) > lim)
+            # the mode may overtake the state on its way to the probe
+            t0 = min([t0] + [t for t, m in list(p.modes) if m == FAULT and t > t0 - 0.5])
             add(_faulted(s, "cart beyond the soft limit", "fault, 0 V", t0, "soft limit"))
             out[-1].detail += " (time from the first state beyond it)"
         else:

@@ -39,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="largest angular pulse (rad, default 1.5 deg as the seed's 3.5.3)")
     parser.add_argument("--rss-bound", type=float, default=20.0,
                         help="allowed growth of each node's resident memory (MiB, default 20)")
+    parser.add_argument("--rate", type=float, default=500.0, help="the plant's sample rate (Hz, default 500)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the disturbances (default 1)")
     parser.add_argument("--workdir", help="logs and the bag go here (default: a temporary directory)")
 
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     from msg_adapters.bag import BagError, topic_counts
     from sip_control.faults import Session, _clean_exits, _tracebacks
 
-    for name in ("duration", "interval", "amplitude", "rss_bound"):
+    for name in ("duration", "interval", "amplitude", "rss_bound", "rate"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             print(f"sip soak: --{name.replace('_', '-')} must be > 0, got {v}", file=sys.stderr)
@@ -71,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"sip soak: {work / 'bag'} exists", file=sys.stderr)
         return 2
     rng = random.Random(args.seed)
+    Session.rate = args.rate
     s = Session(work, [0.0, 0.02, 0.0, 0.0], record=True, duration=args.duration, fast=False)
     p = s.probe
     sent = 0
@@ -107,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     n_faults = p.value("sip/supervisor", "faults")
     stats = s.plant_stats() or {}
     ok = True
-    print(f"soak: {stats.get('t', 0.0):.1f} s of plant time at 500 Hz, {sent} disturbances "
+    print(f"soak: {stats.get('t', 0.0):.1f} s of plant time at {args.rate:g} Hz, {sent} disturbances "
           f"(up to {math.degrees(args.amplitude):.2f} deg), load average {__import__('os').getloadavg()[0]:.1f}")
     if faults or n_faults:
         ok = False

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+from fault_harness import RATE
 from graph_run import REPO
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -13,7 +14,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 def test_short_soak(ros_env, tmp_path, fault_lines):
     proc = subprocess.run([sys.executable, "-m", "sip_control.cli", "soak", "--duration", "20", "--interval", "2",
-                           "--workdir", str(tmp_path / "soak")], cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)},
+                           "--rate", str(RATE), "--workdir", str(tmp_path / "soak")],
+                          cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)},
                           capture_output=True, text=True, timeout=300)
     out = proc.stdout
     fault_lines.extend(["soak (20 s): " + ln for ln in out.splitlines()])
