@@ -259,3 +259,11 @@ def test_perturbed_params_within_spread():
     for k in ("M", "Mp", "lp", "Beq", "Bp"):
         assert np.all(np.abs(fac[k] - 1) <= 0.1) and np.ptp(fac[k]) > 0.1
     assert ns.Kg == P.Kg and np.allclose(ns.Jp, 4 * ns.Mp * ns.lp**2 / 3)
+
+
+@pytest.mark.parametrize("argv", [["--stabilizer", "foo"], ["--law", "pid"], ["--trials", "0"], ["--spread", "1.5"]])
+def test_command_rejects_bad_arguments(argv, capsys):
+    from sip_control.cli import main
+
+    assert main(["swingup-robustness", *argv]) == 2
+    assert capsys.readouterr().out.strip()  # a one-line reason, not a traceback

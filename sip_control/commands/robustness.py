@@ -13,12 +13,15 @@ difference of the counts, as on the hardware. A trial succeeds when the
 supervisor catches the pendulum, the cart never reaches the end stops nor
 the supervisor's soft limit, and after a settling time the pendulum stays
 within ``+-1`` deg for the holding time. Every failure is printed with its
-cause. The trials of one law run as one batch (one vectorized plant).
+cause. All trials of all laws run as one batch (one vectorized plant).
 
 The loop is that of the node graph: plant (RK4, 1 ms, end stops,
 saturation), controllers sampled at 500 Hz, the supervisor core of
 :mod:`sip_control.supervisor` choosing between the swing-up law and the
-stabilizer.
+stabilizer, its catch extended by ``--catch-voltage`` (see
+:func:`catching_supervisor`). The stabilizer after the catch is built with
+the stabilizer node's default weights, ``Q = diag(800, 150, 1, 1)``,
+``R = 0.1``.
 """
 
 from __future__ import annotations
@@ -368,7 +371,11 @@ def run(args: argparse.Namespace) -> int:
         if name not in SWINGUP_LAWS:
             print(f"unknown law {name!r}; choose from {', '.join(SWINGUP_LAWS)}")
             return 2
-    stab = _stabilizer(args.stabilizer, p)
+    try:
+        stab = _stabilizer(args.stabilizer, p)
+    except ValueError as e:
+        print(f"error: stabilizer {args.stabilizer!r}: {e}")
+        return 2
     if args.table:
         return _table(laws, p, limits, stab, args.plot, args.catch_voltage)
     if args.trials < 1 or not 0 <= args.spread < 1:
@@ -438,7 +445,11 @@ def _table(laws: list[str], p: Any, limits: Any, stab: Callable, plot: str | Non
         if f is not None:
             print(f"{name}: {f}")
     if plot:
-        _plot(laws, r, plot)
+        try:
+            _plot(laws, r, plot)
+        except OSError as e:
+            print(f"error: cannot write the plot: {e}")
+            return 2
         print(f"plot written to {plot}")
     return 0 if all(f is None for f in fails) else 1
 
