@@ -21,8 +21,13 @@ Hand-over (the mode switch of the seed's Fig. B.11)
 ---------------------------------------------------
 - ``start`` enters ``balance`` if the last state is already inside the catch
   region, otherwise ``swing_up`` (refused if swing-up is disabled).
-- catch: ``swing_up -> balance`` when ``|alpha| < catch_angle`` and
-  ``|alphadot| < catch_rate``;
+- catch: ``swing_up -> balance`` when ``|alpha| < catch_angle``,
+  ``|alphadot| < catch_rate``, and the stabilizer's own (unsaturated)
+  command for the state is within ``catch_voltage``: a state that the
+  stabilizer would answer with a far saturated voltage is one it cannot hold
+  on the finite track (``docs/swingup.md``, "The hand-over"). The catch is
+  therefore decided in :meth:`Supervisor.command`, which has the
+  stabilizer's answer to the state;
 - release: ``balance -> swing_up`` when ``|alpha| > release_angle``
   (``balance -> fault`` if swing-up is disabled: the pendulum fell).
 
@@ -80,6 +85,7 @@ class SupervisorConfig:
     catch_angle: float = 0.3
     catch_rate: float = 3.0
     release_angle: float = 0.6
+    catch_voltage: float = 20.0
     swing_up: bool = True
 
     def __post_init__(self) -> None:
@@ -89,6 +95,8 @@ class SupervisorConfig:
                 if not isinstance(v, bool):
                     raise ValueError(f"swing_up: expected a bool, got {v!r}")
                 continue
+            if f.name == "catch_voltage" and v == math.inf:
+                continue  # no voltage condition on the catch
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{f.name}: must be a finite number > 0, got {v!r}")
         if self.release_angle < self.catch_angle:
@@ -194,7 +202,7 @@ class Supervisor:
         return {SWING_UP: "swingup", BALANCE: "stabilizer"}.get(self.mode)
 
     def observe(self, t: float, X: np.ndarray) -> str:
-        """Take a new state: check faults, catch and release.
+        """Take a new state: check faults and release (the catch is in :meth:`command`).
 
         Parameters
         ----------
@@ -219,9 +227,7 @@ class Supervisor:
             self._enter(FAULT, f"cart at x = {X[0]:.4f} m beyond the soft limit {self.config.soft_limit} m")
             return self.mode
         a = abs(float(wrap_angle(X[1])))
-        if self.mode == SWING_UP and self.in_catch_region(X):
-            self._enter(BALANCE, f"catch: |alpha| = {a:.4f} rad, |alphadot| = {abs(X[3]):.4f} rad/s")
-        elif self.mode == BALANCE and a > self.config.release_angle:
+        if self.mode == BALANCE and a > self.config.release_angle:
             if self.config.swing_up:
                 self._enter(SWING_UP, f"release: |alpha| = {a:.4f} rad > {self.config.release_angle}")
             else:
@@ -235,7 +241,8 @@ class Supervisor:
         ----------
         u_swingup, u_stabilizer : float or None
             The controllers' voltages for that state (V); only the active
-            one is used, and None for it is a fault.
+            one is forwarded, and None for it is a fault. In ``swing_up``
+            inside the catch region, ``u_stabilizer`` decides the catch.
 
         Returns
         -------
@@ -244,6 +251,11 @@ class Supervisor:
         mode : str
         reason : str
         """
+        if self.mode == SWING_UP and self.X is not None and self.in_catch_region(self.X):
+            ok = u_stabilizer is not None and abs(u_stabilizer) < self.config.catch_voltage
+            if ok:
+                self._enter(BALANCE, f"catch: |alpha| = {abs(float(wrap_angle(self.X[1]))):.4f} rad, "
+                            f"|alphadot| = {abs(self.X[3]):.4f} rad/s, stabilizer {u_stabilizer:.2f} V")
         if self.mode in RUNNING:
             name = self.active
             u = u_swingup if self.mode == SWING_UP else u_stabilizer

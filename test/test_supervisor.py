@@ -49,12 +49,26 @@ def test_start_outside_catch_region_swings_up_or_is_refused():
 def test_catch_and_release():
     s = started(DOWN, catch_angle=0.3, catch_rate=2.0, release_angle=0.5)
     # near upright but too fast: no catch
-    assert s.observe(0.1, [0.0, 0.2, 0.0, 2.5]) == SWING_UP
-    assert s.observe(0.2, [0.0, -0.2, 0.0, -1.0]) == BALANCE
+    assert s.step(0.1, [0.0, 0.2, 0.0, 2.5], 1.0, 3.0)[1] == SWING_UP
+    # in the window: caught, and the stabilizer's voltage is forwarded at once
+    assert s.step(0.2, [0.0, -0.2, 0.0, -1.0], 1.0, 3.0)[:2] == (3.0, BALANCE)
     # inside the hysteresis band: stays
     assert s.observe(0.3, [0.0, 0.45, 0.0, 0.0]) == BALANCE
     assert s.observe(0.4, [0.0, -0.55, 0.0, 0.0]) == SWING_UP
     assert [t[2] for t in s.transitions] == [SWING_UP, BALANCE, SWING_UP]
+
+
+def test_catch_waits_for_a_stabilizer_command_it_can_hold():
+    s = started(DOWN, catch_voltage=20.0)
+    X = [0.0, 0.1, 0.0, 0.5]
+    # the stabilizer would answer with a far saturated voltage: keep swinging
+    assert s.step(0.1, X, 2.0, 35.0)[:2] == (2.0, SWING_UP)
+    assert s.step(0.102, X, 2.0, None)[:2] == (2.0, SWING_UP)
+    assert s.step(0.104, X, 2.0, -12.0)[:2] == (-10.0, BALANCE)  # caught; clamped to the limit
+    assert "stabilizer -12.00 V" in s.reason
+    # with catch_voltage = inf the window alone decides
+    s = started(DOWN, catch_voltage=math.inf)
+    assert s.step(0.1, X, 2.0, 35.0)[:2] == (10.0, BALANCE)
 
 
 def test_release_without_swing_up_is_a_fault():
@@ -65,7 +79,7 @@ def test_release_without_swing_up_is_a_fault():
 
 def test_angle_is_wrapped_for_the_catch():
     s = started(DOWN)
-    assert s.observe(0.1, [0.0, 2 * math.pi + 0.1, 0.0, 0.0]) == BALANCE
+    assert s.step(0.1, [0.0, 2 * math.pi + 0.1, 0.0, 0.0], 0.0, 1.0)[1] == BALANCE
 
 
 @pytest.mark.parametrize("lim", [2.0, 10.0])
@@ -119,7 +133,8 @@ def test_stop_returns_to_idle():
 @pytest.mark.parametrize(
     "bad",
     [dict(voltage_limit=0.0), dict(soft_limit=-1.0), dict(catch_angle=math.nan), dict(state_timeout="1"),
-     dict(catch_angle=0.5, release_angle=0.4), dict(swing_up=1)],
+     dict(catch_angle=0.5, release_angle=0.4), dict(swing_up=1), dict(catch_voltage=-math.inf),
+     dict(catch_voltage=0.0)],
 )
 def test_config_validation(bad):
     with pytest.raises(ValueError):

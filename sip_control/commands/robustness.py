@@ -18,8 +18,8 @@ cause. All trials of all laws run as one batch (one vectorized plant).
 The loop is that of the node graph: plant (RK4, 1 ms, end stops,
 saturation), controllers sampled at 500 Hz, the supervisor core of
 :mod:`sip_control.supervisor` choosing between the swing-up law and the
-stabilizer, its catch extended by ``--catch-voltage`` (see
-:func:`catching_supervisor`). The stabilizer after the catch is built with
+stabilizer, with its catch rule (angle, rate and the stabilizer's own
+command within ``catch_voltage``, settable with ``--catch-voltage``). The stabilizer after the catch is built with
 the stabilizer node's default weights, ``Q = diag(800, 150, 1, 1)``,
 ``R = 0.1``.
 """
@@ -36,48 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from sip_plant.sensing import Encoders
+
 HELP = "swing-up from hanging: nominal table (--table) or randomized robustness trials"
 
-CART_COUNT = 2.275e-5  # m per encoder count (MODEL.md, Quanser IP02)
-PENDULUM_COUNT = 2 * math.pi / 4096  # rad per encoder count
 PERTURBED = ("M", "Mp", "lp", "Beq", "Bp")
-
-
-class Encoders:
-    """Measured state from encoder counts, rates by a filtered difference.
-
-    Positions are quantized to whole counts; each rate is the output of
-    ``H(s) = wc s / (s + wc)`` discretized by backward Euler at the control
-    period, ``v_k = (v_{k-1} + wc (q_k - q_{k-1})) / (1 + wc T)``.
-
-    Parameters
-    ----------
-    T : float
-        Sample period (s).
-    wc : float
-        Cut-off of the differentiating filter (rad/s).
-    cart, pendulum : float
-        Resolution of the encoders (m/count, rad/count).
-    """
-
-    def __init__(self, T: float, wc: float = 2 * math.pi * 20, cart: float = CART_COUNT,
-                 pendulum: float = PENDULUM_COUNT) -> None:
-        self.T, self.wc = T, wc
-        self.res = np.array([cart, pendulum])
-        self.q: np.ndarray | None = None
-        self.v: np.ndarray | None = None
-
-    def __call__(self, X: np.ndarray) -> np.ndarray:
-        """The measured ``[x, alpha, xdot, alphadot]`` for the true state(s) ``X``."""
-        q = np.round(X[..., :2] / self.res) * self.res
-        if self.q is None:
-            self.v = np.zeros_like(q)  # the system starts at rest, as on the bench
-        else:
-            self.v = (self.v + self.wc * (q - self.q)) / (1.0 + self.wc * self.T)
-        self.q = q
-        Y = np.concatenate([q, self.v], axis=-1)
-        Y[..., 1] = _wrap(Y[..., 1])
-        return Y
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -103,25 +66,6 @@ def perturbed_params(p: Any, rng: np.random.Generator, n: int, spread: float) ->
     ns = SimpleNamespace(**values)
     ns.Jp = 4.0 * ns.Mp * ns.lp**2 / 3.0
     return ns, factors
-
-
-def catching_supervisor(stabilizer: Callable[[np.ndarray], Any], catch_voltage: float) -> type:
-    """A :class:`~sip_control.supervisor.Supervisor` whose catch also asks the stabilizer.
-
-    Besides the angle and rate window of the supervisor's configuration,
-    the catch waits until the stabilizer's own (unsaturated) command for the
-    state is within ``catch_voltage``: a state the stabilizer would answer
-    with a far saturated voltage is one it cannot hold on the finite track
-    (``docs/swingup.md``, "The hand-over"). ``catch_voltage = inf`` gives the
-    supervisor's own rule.
-    """
-    from sip_control.supervisor import Supervisor
-
-    class CatchingSupervisor(Supervisor):
-        def in_catch_region(self, X: np.ndarray) -> bool:
-            return super().in_catch_region(X) and abs(float(stabilizer(X))) < catch_voltage
-
-    return CatchingSupervisor
 
 
 @dataclass
@@ -193,7 +137,7 @@ def swing_and_catch(
     limits: Any = None,
     measure: Callable[[np.ndarray], np.ndarray] | None = None,
     keep_log: bool = False,
-    catch_voltage: float = math.inf,
+    catch_voltage: float | None = None,
 ) -> Run:
     """Swing up, catch and hold a batch of trials in-process.
 
@@ -220,25 +164,27 @@ def swing_and_catch(
         the angle wrapped.
     keep_log : bool
         Record the trajectories.
-    catch_voltage : float
-        See :func:`catching_supervisor` (V).
+    catch_voltage : float, optional
+        Overrides the supervisor's ``catch_voltage`` (V): the catch waits
+        until the stabilizer's own command is within it.
 
     Returns
     -------
     Run
     """
-    from sip_control.supervisor import BALANCE, SWING_UP, SupervisorConfig
+    from sip_control.supervisor import BALANCE, SWING_UP, Supervisor, SupervisorConfig
     from sip_plant.integrate import Plant, steps_per_sample
     from sip_plant.params import Limits
 
     limits = limits or Limits()
     sup_config = sup_config or SupervisorConfig(voltage_limit=limits.voltage)
+    if catch_voltage is not None:
+        sup_config = sup_config.replace(catch_voltage=catch_voltage)
     X0 = np.atleast_2d(np.asarray(X0, dtype=float))
     N = X0.shape[0]
     n = steps_per_sample(period, dt)
     plant = Plant(plant_p, X0, dt, limits, end_stops=True)
-    Sup = catching_supervisor(stabilizer, catch_voltage)
-    sups = [Sup(sup_config) for _ in range(N)]
+    sups = [Supervisor(sup_config) for _ in range(N)]
     measure = measure or (lambda X: np.concatenate([X[..., :1], _wrap(X[..., 1:2]), X[..., 2:]], axis=-1))
     t_catch = np.full(N, np.nan)
     E_catch = np.full(N, np.nan)

@@ -91,6 +91,7 @@ _DESCRIPTIONS = {
     "catch_angle": "catch region |alpha| < catch_angle (rad)",
     "catch_rate": "catch region |alphadot| < catch_rate (rad/s)",
     "release_angle": "back to swing-up when |alpha| > release_angle (rad), >= catch_angle",
+    "catch_voltage": "catch only when the stabilizer's own command is within +-catch_voltage (V); inf: any",
     "swing_up": "a swing-up controller is running (else start needs the catch region)",
 }
 
