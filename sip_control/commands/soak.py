@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import math
 import random
+import signal
 import sys
 import time
 from pathlib import Path
@@ -73,6 +74,12 @@ def run(args: argparse.Namespace) -> int:
         return 2
     rng = random.Random(args.seed)
     Session.rate = args.rate
+    stop = {"sig": None}
+
+    def handler(signum: int, _frame: object) -> None:  # a second Ctrl-C must not orphan the nodes
+        stop["sig"] = signum
+
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     s = Session(work, [0.0, 0.02, 0.0, 0.0], record=True, duration=args.duration, fast=False)
     p = s.probe
     sent = 0
@@ -85,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         t_run = time.monotonic()
         warm = min(10.0, args.duration / 4)
         next_pulse = t_run + rng.uniform(0.5, 1.5) * args.interval
-        while s.graph.procs["plant_sim"].poll() is None:
+        while s.graph.procs["plant_sim"].poll() is None and stop["sig"] is None:
             now = time.monotonic()
             if not rss0 and now - t_run > warm:
                 rss0 = {n: m for n, pid in s.pids.items() if (m := rss_mib(pid)) is not None}
@@ -100,10 +107,12 @@ def run(args: argparse.Namespace) -> int:
                 break
             time.sleep(0.05)
         time.sleep(1.0)  # the supervisor goes idle on the plant's "finished"; the recorder takes the rest
-    except KeyboardInterrupt:
-        print("sip soak: interrupted", file=sys.stderr)
     finally:
         exits = s.stop()
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    if stop["sig"] is not None:
+        print("sip soak: interrupted", file=sys.stderr)
     faults = [(t - t_run, m) for t, m in p.modes if m == "fault"]
     reason = p.diag.get("sip/supervisor", {}).get("reason", "")
     n_faults = p.value("sip/supervisor", "faults")
