@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     reason = p.diag.get("sip/supervisor", {}).get("reason", "")
     n_faults = p.value("sip/supervisor", "faults")
     stats = s.plant_stats() or {}
-    ok = True
+    ok = stop["sig"] is None  # an interrupted soak is no pass
     print(f"soak: {stats.get('t', 0.0):.1f} s of plant time at {args.rate:g} Hz, {sent} disturbances "
           f"(up to {math.degrees(args.amplitude):.2f} deg), load average {__import__('os').getloadavg()[0]:.1f}")
     if faults or n_faults:
