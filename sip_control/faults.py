@@ -589,7 +589,8 @@ def group_bad_input(workdir: Path, report: Callable[[Result], None]) -> list[Res
         add(_dropped(s, "state: wrong array lengths", "dropped",
                      lambda: p.publish_state(position=(0.0,))))
         add(_dropped(s, "state: out of order (stamp backwards)", "out_of_order",
-                     lambda: p.publish_state(stamp=time.time() - 0.01)))
+                     # older than the last state (a plant tick may be 10 ms late), younger than the timeout
+                     lambda: p.publish_state(stamp=time.time() - min(0.1, Session.timeout / 2))))
         add(_dropped(s, "state: late (stamp 1 s old)", "late",
                      lambda: p.publish_state(stamp=time.time() - 1.0)))
         for label, bad in (("NaN", math.nan), ("inf", math.inf)):
