@@ -90,6 +90,7 @@ def test_installed_executable_runs_from_install_space(install_space, tmp_path):
 def test_installed_node_starts_with_ros_args(install_space, tmp_path, ros_env, node):
     """A node from lib/sip_control/ takes --ros-args parameters and stops cleanly on SIGINT."""
     import signal
+    import threading
     import time
 
     pkg = install_space / "sip_control"
@@ -99,18 +100,27 @@ def test_installed_node_starts_with_ros_args(install_space, tmp_path, ros_env, n
     extra = {"plant_sim": ["-p", "rate:=250.0", "-p", "start_subscribers:=0"],
              "stabilizer": ["-p", "method:=power_series", "-p", "R:=0.2"],
              "supervisor": ["-p", "autostart:=false"]}[node]
+    ready = {"plant_sim": "plant_sim:", "stabilizer": "stabilizer ready", "supervisor": "supervisor ready"}[node]
     proc = subprocess.Popen(
         [str(pkg / "lib/sip_control" / node), "--ros-args", "--params-file", str(params), *extra],
         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    reader.start()
     try:
-        time.sleep(4.0)
-        assert proc.poll() is None, proc.communicate()[0]
+        deadline = time.monotonic() + 120  # the symbolic derivation at start-up is slow on a loaded machine
+        while not any(ready in line for line in lines) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert proc.poll() is None, "".join(lines)
+        assert any(ready in line for line in lines), "".join(lines)
         proc.send_signal(signal.SIGINT)
-        out = proc.communicate(timeout=30)[0]
+        proc.wait(timeout=30)
+        reader.join(timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
+    out = "".join(lines)
     assert proc.returncode == 0, out
     assert "Traceback" not in out
     if node == "stabilizer":
