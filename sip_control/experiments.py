@@ -24,7 +24,7 @@ __all__ = ["Experiment", "EXPERIMENTS", "SENSING", "SEED", "run_experiment"]
 #: What the simulated plant adds to the model (our assumptions, not the seed's).
 SENSING = {
     "sensing_cutoff": 20.0,  # Hz: the velocity filter, the hardware bridge's default
-    "sensing_noise": 0.0,  # counts of position noise before quantization (quantization alone)
+    "sensing_noise": 0.5,  # counts of position noise before quantization: without it a run from rest stays at rest
     "coulomb": 0.05,  # N of dry friction on the cart
 }
 DURATION = 30.0  # s, the seed's window for the integral of |Vm| (Tables 3.2-3.3)

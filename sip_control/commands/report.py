@@ -18,8 +18,9 @@ SEED_33 = {"power_series": (30.85, 21.08), "lqr": (23.30, 18.22)}
 MAPS = [
     ("fig3_4", ("alpha", "alphadot"), "Fig. 3.4: alpha0 x alphadot0, x0 = xdot0 = 0"),
     ("fig3_5", ("alpha", "x"), "Fig. 3.5: alpha0 x x0, xdot0 = alphadot0 = 0"),
-    ("fig3_6", ("x", "xdot"), "Fig. 3.6: x0 x xdot0, alpha0 = alphadot0 = 0"),
+    ("fig3_6", ("x", "xdot"), "Fig. 3.6: x0 x xdot0, alpha0 = alphadot0 = 0, |x| < 400 mm enforced"),
 ]
+MAP_OPTIONS = {"fig3_6": ["--track"]}  # without the track every such start is recovered
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -127,7 +128,7 @@ def section_maps(fig_dir: Path, n: int, quick: bool) -> tuple[str, dict]:
     for name, axes, caption in MAPS:
         prefix = fig_dir / name
         args = ["region", "--axes", ",".join(axes), "--n", str(n), "--Q", *map(str, Q), "--R", str(R),
-                "--out", str(prefix), "--quiet"]
+                "--out", str(prefix), "--quiet", *MAP_OPTIONS.get(name, [])]
         if quick:
             args += ["--horizon", "3"]
         t0 = time.monotonic()
@@ -180,7 +181,10 @@ def section_experiments(work: Path, quick: bool) -> tuple[str, dict]:
         f"{SENSING['sensing_noise']:g} counts of extra noise and {SENSING['coulomb']:g} N of Coulomb friction on "
         "the cart (our assumptions; the seed's apparatus is not characterized in the surviving text), recorded "
         "by the recorder and analysed over the whole run; the pulse adds 1.5° to the angle at t = 5 s. "
-        "The italic rows are the seed's experimental figures (— where the extracted text lost them).\n\n"
+        "The italic rows are the seed's experimental figures (— where the extracted text lost them). "
+        "Our pulse is an instantaneous jump of the angle: through the velocity filter it appears as a rate spike "
+        "that saturates every law for the first samples, so the three laws' peaks coincide; the seed's "
+        "pulse, of unstated shape, was evidently smoother (its rates peak at 25–28 °/s).\n\n"
         + "\n".join(lines)
     )
     return text, results
@@ -230,9 +234,18 @@ def run(args: argparse.Namespace) -> int:
     if "calibration" not in skip:
         print("calibration ...", file=sys.stderr)
         parts["calibration"], data["calibration"] = section_calibration(fig_dir, work)
+    previous = fig_dir / "results.json"
+    if skip and previous.is_file():
+        # a skipped section keeps what the last run wrote, so that one section can be rerun alone
+        old = json.loads(previous.read_text())
+        for name in skip:
+            if name in old.get("parts", {}):
+                parts[name], data[name] = old["parts"][name], old["data"][name]
+    order = ["s33", "maps", "experiments", "calibration"]
+    parts = {k: parts[k] for k in order if k in parts}
     text = render(parts, data, time.monotonic() - t_all, args)
     out.write_text(text)
-    (fig_dir / "results.json").write_text(json.dumps(data, indent=2, default=float))
+    previous.write_text(json.dumps({"parts": parts, "data": data}, indent=2, default=float))
     print(f"wrote {out}", file=sys.stderr)
     return 0
 
@@ -242,7 +255,8 @@ def render(parts: dict[str, str], data: dict, seconds: float, args: argparse.Nam
     doc = [
         "# Results",
         "",
-        f"Everything on this page is produced by `{cmd}` (it took {seconds / 60:.1f} min on a 2-core machine);",
+        f"Everything on this page is produced by `{cmd}` (its last run took {seconds / 60:.1f} min on a 2-core "
+        "machine; `--skip SECTION` reruns the others and keeps the skipped sections of the previous run);",
         "rerun it to regenerate the page and `docs/figures/`. Model parameters: `config/sip.yaml`.",
         "",
     ]
