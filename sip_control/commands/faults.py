@@ -10,6 +10,7 @@ against the goal (50 ms at 500 Hz). See :mod:`sip_control.faults` and
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 HELP = "fault-injection suite on the running node graph: one line per fault, time to safe state, pass/fail"
@@ -35,6 +36,10 @@ def run(args: argparse.Namespace) -> int:
         if not getattr(args, name) > 0:
             print(f"sip faults: --{name} must be > 0, got {getattr(args, name)}", file=sys.stderr)
             return 2
+    def on_term(_signum: int, _frame: object) -> None:  # stop the graph of the running group, as Ctrl-C does
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
     results = run_groups(args.only, args.workdir, lambda r: print(format_result(r), flush=True),
                          timeout=args.timeout, rate=args.rate)
     print(summary(results))
