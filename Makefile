@@ -11,7 +11,7 @@ STAMP   = $(VENV)/.installed
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test test-realtime lint bench clean
 
 setup: $(STAMP)
 
@@ -25,8 +25,15 @@ $(STAMP): requirements.txt setup.py
 demo: setup
 	$(BIN)/sip demo
 
+# The suite without the tests whose outcome depends on a real-time loop
+# keeping up on this machine (see the `realtime` marker in pyproject.toml).
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not realtime"
+
+# The real-time tests: the fault-injection graph scenarios, the soak, the
+# bridge system runs. Run them on a quiet machine.
+test-realtime: setup
+	$(BIN)/python -m pytest -q -m realtime
 
 lint: setup
 	$(BIN)/ruff check .

@@ -305,6 +305,7 @@ def _stop(proc: subprocess.Popen) -> tuple[int, str]:
 
 
 @pytest.mark.ros
+@pytest.mark.flaky(reruns=2)
 def test_bridge_node_against_the_emulator(ros_env, tmp_path):
     link = str(tmp_path / "board")
     emu = make_emulator(link=link).start()

@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parent.parent
 PARAMS = str(REPO / "config" / "sip.yaml")
 RATE = 250.0  # Hz: four Python processes at 500 Hz overload a shared two-core machine
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.realtime]
 
 
 def _ahead() -> None:

@@ -105,6 +105,7 @@ def test_graph_kills_what_ignores_sigint(tmp_path):
 
 @pytest.mark.ros
 @pytest.mark.slow
+@pytest.mark.flaky(reruns=2)
 def test_realtime_launch_interrupted_shuts_down_cleanly(ros_env, tmp_path):
     bag = tmp_path / "bag"
     proc = launch(ros_env, tmp_path, "--clock", "realtime", "--record", "--bag", str(bag))

@@ -78,6 +78,7 @@ class Probe:
         rclpy.shutdown(context=self.ctx)
 
 
+@pytest.mark.realtime
 def test_supervisor_services_faults_and_drops(ros_env):
     procs = {
         "supervisor": _node(ros_env, "sip_control.nodes.supervisor", "autostart:=false"),

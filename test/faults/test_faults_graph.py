@@ -11,7 +11,7 @@ from fault_harness import run_and_check
 
 from sip_control.faults import GOAL
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.realtime]
 
 
 def test_bad_states_commands_parameters_and_a_fall(ros_env, tmp_path, fault_lines):

@@ -9,7 +9,7 @@ import pytest
 from fault_harness import RATE
 from graph_run import REPO
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.realtime]
 
 
 def test_short_soak(ros_env, tmp_path, fault_lines):
