@@ -122,8 +122,11 @@ def graph_options(e: Experiment, bag: Path, log_dir: Path | None = None):
     )
 
 
-def run_experiment(e: Experiment, work: Path) -> dict:
+def run_experiment(e: Experiment, work: Path, reuse: bool = False) -> dict:
     """Run one experiment through the node graph and analyse its bag.
+
+    With ``reuse``, a bag of a previous run of the experiment (same
+    directory) is analysed instead of running the graph again.
 
     Returns
     -------
@@ -138,11 +141,12 @@ def run_experiment(e: Experiment, work: Path) -> dict:
     from sip_control.commands.launch import run_graph
 
     bag = work / e.key
-    if bag.exists():
-        shutil.rmtree(bag)
-    status, exits, _ = run_graph(graph_options(e, bag, work / f"{e.key}_logs"), wall_limit=20 * DURATION)
-    if status != 0:
-        raise RuntimeError(f"experiment {e.key}: the node graph failed: {exits}")
+    if not (reuse and bag.exists()):
+        if bag.exists():
+            shutil.rmtree(bag)
+        status, exits, _ = run_graph(graph_options(e, bag, work / f"{e.key}_logs"), wall_limit=20 * DURATION)
+        if status != 0:
+            raise RuntimeError(f"experiment {e.key}: the node graph failed: {exits}")
     run = read_run(bag)
     Vm = run.applied.hold(run.t)
     m = window_metrics(run.t, run.X, Vm)

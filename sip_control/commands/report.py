@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import io
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -30,6 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n", type=int, default=121, help="grid points per axis of the maps (default 121)")
     p.add_argument("--step", type=float, default=0.01, help="angle resolution of section 3.3, deg")
     p.add_argument("--quick", action="store_true", help="small grids and coarse steps (a smoke run)")
+    p.add_argument("--reuse-bags", action="store_true",
+                   help="analyse the experiments' bags of a previous run under --work instead of running them again")
     p.add_argument("--skip", default="", help="comma-separated sections to skip: s33,maps,experiments,calibration")
 
 
@@ -148,7 +151,7 @@ def section_maps(fig_dir: Path, n: int, quick: bool) -> tuple[str, dict]:
     return "\n".join(out_lines), data
 
 
-def section_experiments(work: Path, quick: bool) -> tuple[str, dict]:
+def section_experiments(work: Path, quick: bool, reuse: bool = False) -> tuple[str, dict]:
     """Tables 3.1-3.4 from node-graph runs with realistic sensing (sections 3.5.1-3.5.3)."""
     from sip_control.experiments import DURATION, EXPERIMENTS, SEED, SENSING, run_experiment
 
@@ -156,7 +159,7 @@ def section_experiments(work: Path, quick: bool) -> tuple[str, dict]:
     results = {}
     for e in exps:
         print(f"  experiment {e.key} ...", file=sys.stderr)
-        results[e.key] = run_experiment(e, work / "experiments")
+        results[e.key] = run_experiment(e, work / "experiments", reuse=reuse)
     cols = [("x", "mm"), ("a", "°"), ("xd", "mm/s"), ("ad", "°/s"), ("xa", "mm"), ("aa", "°"), ("xda", "mm/s"),
             ("ada", "°/s"), ("V", "V"), ("Va", "V"), ("Vi", "V s")]
     names = {"x": "\\|x\\|max", "a": "\\|α\\|max", "xd": "\\|ẋ\\|max", "ad": "\\|α̇\\|max",
@@ -193,6 +196,8 @@ def section_experiments(work: Path, quick: bool) -> tuple[str, dict]:
 def section_calibration(fig_dir: Path, work: Path) -> tuple[str, dict]:
     """sip calibrate on a simulated excitation bag with known parameters."""
     bag = work / "calibration_bag"
+    if bag.exists():
+        shutil.rmtree(bag)
     exe = [sys.executable, "-m", "sip_control.cli"]
     subprocess.run([*exe, "calibrate", "--make-bag", str(bag), "--true", "Beq=6.1", "--true", "Bp=0.0021"],
                    check=True, capture_output=True)
@@ -230,7 +235,7 @@ def run(args: argparse.Namespace) -> int:
         parts["maps"], data["maps"] = section_maps(fig_dir, n, args.quick)
     if "experiments" not in skip:
         print("experiments of Tables 3.1-3.4 (node graph, lockstep) ...", file=sys.stderr)
-        parts["experiments"], data["experiments"] = section_experiments(work, args.quick)
+        parts["experiments"], data["experiments"] = section_experiments(work, args.quick, args.reuse_bags)
     if "calibration" not in skip:
         print("calibration ...", file=sys.stderr)
         parts["calibration"], data["calibration"] = section_calibration(fig_dir, work)
