@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import io
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -111,7 +112,7 @@ def discuss_33(data: dict) -> str:
         moved = max(abs(v - ref[law]) for law, d in h.items() for v in d.values())
         text.append(
             "Changing the horizon from 10 s to "
-            + " or ".join(f"{k:g} s" for k in next(iter(h.values())))
+            + " or ".join(f"{float(k):g} s" for k in next(iter(h.values())))
             + f" moves the first failing angle of Q = diag(5, 50, 0, 0), R = 0.002 by at most {moved:.2f}°."
         )
     text.append(
@@ -178,6 +179,8 @@ def section_experiments(work: Path, quick: bool, reuse: bool = False) -> tuple[s
         head = f"| {e.table} | {e.method} | diag{e.Q} | {e.R:g} | {'1.5°' if e.pulse else '—'} |"
         lines.append(head + " ".join(f" {cell(r[c])} |" for c, _ in cols))
         lines.append("| | *seed* | | | |" + " ".join(f" *{cell(s.get(c))}* |" for c, _ in cols))
+    va = [results[e.key]["Va"] for e in exps]
+    sv = [SEED[e.key]["Va"] for e in exps if SEED.get(e.key, {}).get("Va") is not None] or [math.nan]
     text = (
         f"Each row: a {DURATION:g} s lockstep run of the node graph from upright at rest, the plant with "
         f"encoder quantization (MODEL.md), rates by a filtered difference at {SENSING['sensing_cutoff']:g} Hz, "
@@ -187,7 +190,11 @@ def section_experiments(work: Path, quick: bool, reuse: bool = False) -> tuple[s
         "The italic rows are the seed's experimental figures (— where the extracted text lost them). "
         "Our pulse is an instantaneous jump of the angle: through the velocity filter it appears as a rate spike "
         "that saturates every law for the first samples, so the three laws' peaks coincide; the seed's "
-        "pulse, of unstated shape, was evidently smoother (its rates peak at 25–28 °/s).\n\n"
+        "pulse, of unstated shape, was evidently smoother (its rates peak at 25–28 °/s). "
+        f"With {SENSING['sensing_noise']:g} counts of noise the rate estimates are noisy enough to drive the "
+        f"average |Vm| to {min(va):.2f}–{max(va):.2f} V against the seed's {min(sv):.2f}–{max(sv):.2f} V: "
+        "the apparatus was quieter than this assumption. The rows compare the laws under one and the same "
+        "sensing; they do not reproduce the seed's figures.\n\n"
         + "\n".join(lines)
     )
     return text, results
@@ -256,13 +263,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def render(parts: dict[str, str], data: dict, seconds: float, args: argparse.Namespace) -> str:
-    cmd = "sip report" + (" --quick" if args.quick else "")
+    flags = (" --quick" if args.quick else "") + (" --reuse-bags" if args.reuse_bags else "")
+    flags += f" --skip {args.skip}" if args.skip else ""
     doc = [
         "# Results",
         "",
-        f"Everything on this page is produced by `{cmd}` (its last run took {seconds / 60:.1f} min on a 2-core "
-        "machine; `--skip SECTION` reruns the others and keeps the skipped sections of the previous run);",
-        "rerun it to regenerate the page and `docs/figures/`. Model parameters: `config/sip.yaml`.",
+        "Everything on this page is produced by `sip report`; rerun it to regenerate the page and",
+        f"`docs/figures/` (model parameters: `config/sip.yaml`). This page was last written by `sip report{flags}`",
+        f"in {seconds / 60:.1f} min on a 2-core machine shared with other work"
+        + ("; the sections it skipped are those of the previous run, and `--reuse-bags` analysed the bags "
+           "recorded by that run." if (args.skip or args.reuse_bags) else "."),
         "",
     ]
     if "s33" in parts:
