@@ -25,13 +25,8 @@ from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.node import Node
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 
-from msg_adapters.joint_state import try_msg_to_state
-from msg_adapters.qos import CONTROL_QOS
-from msg_adapters.scalar import float_to_msg
+from sip_control.nodes.controller import ControllerNode
 from sip_control.nodes.tunable import Tunable
 from sip_control.stabilizers import METHODS, Q2_DEFAULT, Stabilizer, WeightError, make_stabilizer
 from sip_plant.nodes.ros_params import declare_model
@@ -63,7 +58,7 @@ def build_stabilizer(p: PlantParams, values: Mapping[str, Any]) -> Stabilizer:
     return make_stabilizer(values["method"], p, Q, values["R"], values["Q2"])
 
 
-class StabilizerNode(Node):
+class StabilizerNode(ControllerNode):
     """Wires a live-tunable :class:`~sip_control.stabilizers.Stabilizer` to the topics."""
 
     def __init__(self) -> None:
@@ -82,20 +77,7 @@ class StabilizerNode(Node):
             description="coefficients (q1..q4) of Q2(X) = diag(q1 x^2, q2 alpha^2, q3 xdot^2, "
                         "q4 alphadot^2) of (3.39), used by power_series_state_q",
             additional_constraints="4 finite values >= 0"))
-        self.law = Tunable(self, TUNABLE, lambda v: build_stabilizer(self.p, v))
-        self.dropped = 0
-        self.answered = 0
-        self.pub = self.create_publisher(Float64, "/sip/stabilizer/voltage", CONTROL_QOS)
-        self.create_subscription(JointState, "/sip/joint_states", self.on_state, CONTROL_QOS)
-        self.get_logger().info(f"stabilizer ready: {self.law.current!r}")
-
-    def on_state(self, msg: JointState) -> None:
-        decoded = try_msg_to_state(msg)
-        if decoded is None:
-            self.dropped += 1
-            return
-        self.pub.publish(float_to_msg(self.law.current(decoded[1])))
-        self.answered += 1
+        self.serve(Tunable(self, TUNABLE, lambda v: build_stabilizer(self.p, v)), "/sip/stabilizer/voltage")
 
 
 def main(args: list[str] | None = None) -> None:

@@ -24,13 +24,8 @@ from collections.abc import Mapping
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 
-from msg_adapters.joint_state import try_msg_to_state
-from msg_adapters.qos import CONTROL_QOS
-from msg_adapters.scalar import float_to_msg
+from sip_control.nodes.controller import ControllerNode
 from sip_control.nodes.tunable import Tunable
 from sip_control.swingup import DEFAULT_GAINS, SWINGUP_LAWS, check_gains, make_swingup
 from sip_plant.nodes.ros_params import declare_model
@@ -67,7 +62,7 @@ def build_swingup(p: PlantParams, values: Mapping[str, Any]) -> Any:
     return make_swingup(law, p, **gains[law])
 
 
-class SwingupNode(Node):
+class SwingupNode(ControllerNode):
     """Wires a live-tunable swing-up law of :mod:`sip_control.swingup` to the topics."""
 
     def __init__(self) -> None:
@@ -79,20 +74,7 @@ class SwingupNode(Node):
             law, gain = name.split(".")
             self.declare_parameter(name, float(DEFAULT_GAINS[law][gain]), ParameterDescriptor(
                 description=f"gain {gain} of the {law} swing-up law (see docs/swingup.md)"))
-        self.law = Tunable(self, TUNABLE, lambda v: build_swingup(self.p, v))
-        self.dropped = 0
-        self.answered = 0
-        self.pub = self.create_publisher(Float64, "/sip/swingup/voltage", CONTROL_QOS)
-        self.create_subscription(JointState, "/sip/joint_states", self.on_state, CONTROL_QOS)
-        self.get_logger().info(f"swingup ready: {self.law.current!r}")
-
-    def on_state(self, msg: JointState) -> None:
-        decoded = try_msg_to_state(msg)
-        if decoded is None:
-            self.dropped += 1
-            return
-        self.pub.publish(float_to_msg(self.law.current(decoded[1])))
-        self.answered += 1
+        self.serve(Tunable(self, TUNABLE, lambda v: build_swingup(self.p, v)), "/sip/swingup/voltage")
 
 
 def main(args: list[str] | None = None) -> None:
