@@ -58,9 +58,9 @@ from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
 from sip_plant.link import CART_RESOLUTION, DEFAULT_CUTOFF, PENDULUM_RESOLUTION, HostLink, Sample
 from sip_plant.model import motor_force
-from sip_plant.nodes.plant_sim import _parse_topics
 from sip_plant.nodes.ros_params import declare_model
 from sip_plant.nodes.spin import spin_node
+from sip_plant.nodes.start import graph_connected, parse_start_topics
 
 __all__ = ["PlantBridgeNode", "main"]
 
@@ -101,7 +101,7 @@ class PlantBridgeNode(Node):
         self.start_subs = self.declare_parameter("start_subscribers", 2, d(
             description="subscribers of /sip/joint_states to wait for before the first state",
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)], read_only=True)).value
-        self.start_topics = _parse_topics(param("start_topics", [""], '"topic=N": wait for N subscribers of each'))
+        self.start_topics = parse_start_topics(param("start_topics", [""], '"topic=N": wait for N subscribers of each'))
         self.start_settle = param("start_settle", 0.5, "wall seconds to wait after they are matched")
         self.started = self.start_subs == 0 and not self.start_topics
         if self.started:
@@ -231,10 +231,7 @@ class PlantBridgeNode(Node):
     def wait_for_graph(self) -> None:
         """Start publishing once the graph is connected (as plant_sim)."""
         now = time.monotonic()
-        ready = (self.start_subs == 0 or (
-            self.count_subscribers("/sip/joint_states") >= self.start_subs
-            and self.count_publishers("/sip/voltage") >= 1)) and all(
-            self.count_subscribers(t) >= n for t, n in self.start_topics.items())
+        ready = graph_connected(self, self.start_subs, self.start_topics)
         if not ready:
             self._settle_since = None
             return

@@ -110,6 +110,7 @@ from sip_plant.loopstats import format_summary, loop_summary
 from sip_plant.model import motor_force
 from sip_plant.nodes.ros_params import declare_model
 from sip_plant.nodes.spin import spin_node
+from sip_plant.nodes.start import graph_connected, parse_start_topics
 from sip_plant.sensing import Encoders
 
 __all__ = ["PlantSimNode", "main"]
@@ -146,7 +147,7 @@ class PlantSimNode(Node):
         topics = self.declare_parameter("start_topics", [""], d(
             description='"topic=N": wait for N subscribers of each topic before the first state',
             read_only=True)).value
-        self.start_topics = _parse_topics(topics)
+        self.start_topics = parse_start_topics(topics)
         self.start_settle = self.declare_parameter("start_settle", 0.5, d(
             description="wall seconds to wait after they are matched", read_only=True)).value
         self.lock_timeout = self.declare_parameter("lockstep_timeout", 5.0, d(
@@ -355,10 +356,7 @@ class PlantSimNode(Node):
             self.n_voltage_pubs = n
             self.publish_diagnostics()
         if not self.started:
-            ready = (self.start_subs == 0 or (
-                self.count_subscribers("/sip/joint_states") >= self.start_subs
-                and self.count_publishers("/sip/voltage") >= 1)) and all(
-                self.count_subscribers(t) >= n for t, n in self.start_topics.items())
+            ready = graph_connected(self, self.start_subs, self.start_topics)
             if not ready:
                 self._settle_since = None
                 return
@@ -444,19 +442,6 @@ class PlantSimNode(Node):
                 timeout = p.value
         self.dist_kind, self.cmd_timeout = kind, timeout
         return SetParametersResult(successful=True)
-
-
-def _parse_topics(items: list[str]) -> dict[str, int]:
-    """``["/a=2", ...]`` -> ``{"/a": 2}``; empty strings are skipped."""
-    out = {}
-    for item in items:
-        if not item:
-            continue
-        topic, sep, n = item.rpartition("=")
-        if not sep or not topic.startswith("/") or not n.isdigit():
-            raise ValueError(f'start_topics: expected "/topic=N", got {item!r}')
-        out[topic] = int(n)
-    return out
 
 
 def main(args: list[str] | None = None) -> None:
