@@ -1,8 +1,8 @@
 """The ``recorder`` node: every ``/sip/*`` topic and ``/diagnostics`` into a rosbag2 bag.
 
 Messages are taken serialized (``raw=True``) and written as received, with
-their receive time (ns, from the middleware's message info) as the bag's
-timestamp; nothing is deserialized or re-serialized. Topics are found in the
+their receive time (ns, system clock, when the callback takes them) as the
+bag's timestamp; nothing is deserialized or re-serialized. Topics are found in the
 ROS graph: the topics of DESIGN.md and any other ``/sip/*`` topic, polled
 every ``discovery_period``. A topic is subscribed when its first publisher is
 seen, with a QoS that matches all its publishers (reliable only if they all
@@ -148,13 +148,13 @@ class RecorderNode(Node):
             self.get_logger().warning(f"not recording {topic}: {e}")
             return
         self._subs[topic] = self.create_subscription(
-            cls, topic, lambda raw, info, topic=topic: self.on_message(topic, raw, info),
+            cls, topic, lambda raw, topic=topic: self.on_message(topic, raw),
             subscription_qos(offered), raw=True)
         self.get_logger().info(f"recording {topic} [{msgtype}]")
 
-    def on_message(self, topic: str, raw: bytes, info: dict[str, int]) -> None:
-        stamp = info.get("received_timestamp") or time.time_ns()
-        self.bag.write(topic, stamp, raw)
+    def on_message(self, topic: str, raw: bytes) -> None:
+        # stamped on arrival; the events executor offers no message info (rclpy 7.1.6)
+        self.bag.write(topic, time.time_ns(), raw)
 
     def flush(self) -> None:
         """Make what was received so far survive a crash (timer callback)."""

@@ -1,22 +1,59 @@
-"""The ``main()`` of every node: init, spin, clean exit on Ctrl-C or shutdown."""
+"""The ``main()`` of every node: init, spin, clean exit on Ctrl-C or shutdown.
+
+Executor
+--------
+Nodes spin on rclpy's events executor (``rclpy.experimental.EventsExecutor``,
+C++ dispatch of subscriptions, timers and services), which wakes a callback in
+about half the time of the Python ``SingleThreadedExecutor``: through the
+three hops of the control loop (plant -> stabilizer -> supervisor -> plant)
+this is what keeps the state-to-command latency well inside a 500 Hz period
+(``sip bench-loop``, docs/nodes.md). ``SIP_EXECUTOR=single`` in the
+environment selects the ``SingleThreadedExecutor`` instead, for comparison
+or should the events executor misbehave.
+
+The events executor is driven by ``spin_once`` in a loop: its ``spin()`` in
+this rclpy release (7.1.6) busy-waits without running a callback. Nor does
+it call subscription callbacks that take the message info (``SystemError:
+null argument to internal routine``), so no node here uses them.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 
 RCLError = rclpy_implementation.RCLError
+EXECUTORS = ("events", "single")
 
-__all__ = ["spin_node"]
+__all__ = ["EXECUTORS", "make_executor", "spin_node"]
 
 
-def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+def make_executor(kind: str | None = None):
+    """The executor named by ``kind`` (default: ``$SIP_EXECUTOR``, else ``events``).
+
+    Raises
+    ------
+    ValueError
+        For a name not in :data:`EXECUTORS`.
+    """
+    kind = kind or os.environ.get("SIP_EXECUTOR") or "events"
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind == "single":
+        return SingleThreadedExecutor()
+    raise ValueError(f"SIP_EXECUTOR must be one of {EXECUTORS}, got {kind!r}")
+
+
+def spin_node(factory: Callable[[], Node], args: list[str] | None = None, executor: str | None = None) -> int:
     """Build a node and spin it until Ctrl-C, SIGTERM or an external shutdown.
 
     A configuration error while building the node (a ``ValueError`` such as
@@ -29,6 +66,9 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
         Builds the node (after ``rclpy.init``).
     args : list of str, optional
         Command line (``--ros-args ...``); default ``sys.argv``.
+    executor : str, optional
+        ``events`` or ``single`` (see the module docstring); default
+        ``$SIP_EXECUTOR``, else ``events``.
 
     Returns
     -------
@@ -43,8 +83,11 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
     node = None
     status = 0
     try:
+        ex = make_executor(executor)
         node = factory()
-        rclpy.spin(node)
+        ex.add_node(node)
+        while rclpy.ok():
+            ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
