@@ -103,6 +103,7 @@ class PlantBridgeNode(Node):
             integer_range=[IntegerRange(from_value=0, to_value=100, step=1)], read_only=True)).value
         self.start_topics = parse_start_topics(param("start_topics", [""], '"topic=N": wait for N subscribers of each'))
         self.start_settle = param("start_settle", 0.5, "wall seconds to wait after they are matched")
+        self.finished = False  # the node's run is over: spin_node returns
         self.started = self.start_subs == 0 and not self.start_topics
         if self.started:
             self._t_start = time.monotonic()
@@ -258,7 +259,8 @@ class PlantBridgeNode(Node):
             self.wait_for_graph()
         elif self.duration > 0 and time.monotonic() - self._t_start >= self.duration:
             self.get_logger().info(f"run finished after {self.duration:g} s")
-            raise SystemExit(0)
+            self.finished = True  # spin_node stops spinning
+            return
         if self.serial is None:
             if time.monotonic() - self._last_open >= self.reconnect_period:
                 self.open_port()

@@ -54,7 +54,11 @@ def make_executor(kind: str | None = None):
 
 
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None, executor: str | None = None) -> int:
-    """Build a node and spin it until Ctrl-C, SIGTERM or an external shutdown.
+    """Build a node and spin it until Ctrl-C, SIGTERM, an external shutdown or its end.
+
+    A node ends its run by setting its attribute ``finished`` to True (an
+    exception raised in a callback would be logged by the events executor as
+    a fatal error).
 
     A configuration error while building the node (a ``ValueError`` such as
     :class:`sip_plant.params.ParameterError`) is reported in one line on
@@ -86,7 +90,7 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None, execut
         ex = make_executor(executor)
         node = factory()
         ex.add_node(node)
-        while rclpy.ok():
+        while rclpy.ok() and not getattr(node, "finished", False):
             ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
