@@ -1,22 +1,78 @@
 """Figures of a running control loop, as the plant sees it.
 
-Pure functions over the plant's per-sample records: the state-to-command
-latency (from the publication of a state to the arrival of the next command)
-and the share of plant steps that had no fresh command (the held command was
-reused).
+The state-to-command latency (from the publication of a state to the
+arrival of the next command) and the share of plant steps that had no fresh
+command (the held command was reused). :class:`LoopRecord` keeps them in
+bounded memory for runs of any length: a histogram of 1 us bins instead of
+every latency, counters instead of every step.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["loop_summary", "format_summary"]
+__all__ = ["LoopRecord", "loop_summary", "format_summary"]
 
 
-def loop_summary(latencies: Sequence[float], fresh: Sequence[bool], rate: float) -> dict[str, float]:
-    """Summarize a loop.
+class LoopRecord:
+    """Running loop figures in constant memory.
+
+    Parameters
+    ----------
+    resolution : float
+        Width of a latency bin (s); quantiles are exact to it.
+    span : float
+        Latencies up to this (s) are binned; longer ones go into the last bin
+        (the maximum is kept exactly).
+    """
+
+    def __init__(self, resolution: float = 1e-6, span: float = 0.1) -> None:
+        self.resolution = resolution
+        self.bins = np.zeros(int(round(span / resolution)) + 1, dtype=np.int64)
+        self.answered = 0
+        self.latency_max = math.nan
+        self.samples = 0
+        self.stale = 0
+
+    def latency(self, seconds: float) -> None:
+        """Record one state-to-command latency (s)."""
+        i = min(max(int(seconds / self.resolution), 0), len(self.bins) - 1)
+        self.bins[i] += 1
+        self.answered += 1
+        if not seconds <= self.latency_max:
+            self.latency_max = float(seconds)
+
+    def steps(self, fresh: bool, periods: int = 1) -> None:
+        """Record ``periods`` plant steps, the first with or without a fresh command, the others without."""
+        self.samples += periods
+        self.stale += (not fresh) + periods - 1
+
+    def quantile(self, q: float) -> float:
+        """The ``q`` quantile of the latencies (s, bin centre; NaN if none)."""
+        if not self.answered:
+            return math.nan
+        i = int(np.searchsorted(np.cumsum(self.bins), max(1, math.ceil(q * self.answered))))
+        return min((i + 0.5) * self.resolution, self.latency_max)
+
+    def summary(self, rate: float) -> dict[str, float]:
+        """The figures of :func:`loop_summary`."""
+        return {
+            "rate": float(rate),
+            "samples": self.samples,
+            "answered": self.answered,
+            "latency_median": self.quantile(0.5),
+            "latency_p99": self.quantile(0.99),
+            "latency_max": self.latency_max,
+            "stale_steps": self.stale,
+            "stale_share": self.stale / self.samples if self.samples else math.nan,
+        }
+
+
+def loop_summary(latencies: Sequence[float] | Iterable[float], fresh: Sequence[bool], rate: float) -> dict[str, float]:
+    """Summarize a loop from its records.
 
     Parameters
     ----------
@@ -33,26 +89,15 @@ def loop_summary(latencies: Sequence[float], fresh: Sequence[bool], rate: float)
     -------
     dict
         ``rate`` (Hz), ``samples``, ``answered``, ``latency_median``,
-        ``latency_p99``, ``latency_max`` (s, NaN if none), ``stale_steps`` and
-        ``stale_share`` (0..1).
+        ``latency_p99``, ``latency_max`` (s, NaN if none; quantiles to 1 us),
+        ``stale_steps`` and ``stale_share`` (0..1).
     """
-    lat = np.asarray(latencies, dtype=float)
-    fr = np.asarray(fresh, dtype=bool)
-    stale = int(np.count_nonzero(~fr))
-
-    def q(v: float) -> float:
-        return float(np.quantile(lat, v)) if lat.size else float("nan")
-
-    return {
-        "rate": float(rate),
-        "samples": int(fr.size),
-        "answered": int(lat.size),
-        "latency_median": q(0.5),
-        "latency_p99": q(0.99),
-        "latency_max": float(lat.max()) if lat.size else float("nan"),
-        "stale_steps": stale,
-        "stale_share": stale / fr.size if fr.size else float("nan"),
-    }
+    rec = LoopRecord()
+    for v in latencies:
+        rec.latency(float(v))
+    for f in fresh:
+        rec.steps(bool(f))
+    return rec.summary(rate)
 
 
 def format_summary(s: dict[str, float]) -> str:

@@ -106,7 +106,7 @@ from msg_adapters.joint_state import sec_to_stamp, stamp_to_sec, state_to_msg
 from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
 from sip_plant.integrate import Plant, steps_per_sample
-from sip_plant.loopstats import format_summary, loop_summary
+from sip_plant.loopstats import LoopRecord, format_summary
 from sip_plant.model import motor_force
 from sip_plant.nodes.ros_params import declare_model
 from sip_plant.nodes.spin import spin_node
@@ -204,10 +204,10 @@ class PlantSimNode(Node):
         self.pending = None        # disturbance state increment for the next step
         self.t_pub = 0.0           # wall time of the last state's publication (perf_counter)
         self.answered = True
-        self.latencies: list[float] = []
-        self.fresh_log: list[bool] = []
+        self.loop = LoopRecord()    # latencies and fresh/stale steps, in bounded memory
         self.started = False
         self.done = False
+        self.finished = False      # the node's run is over: spin_node returns
         self._settle_since = None
         self._wait_since = 0.0
         self.t_cmd = time.monotonic()  # wall time of the last command (watchdog)
@@ -273,7 +273,7 @@ class PlantSimNode(Node):
         else:
             self.commands += 1
             if not self.answered:
-                self.latencies.append(time.perf_counter() - self.t_pub)
+                self.loop.latency(time.perf_counter() - self.t_pub)
                 self.answered = True
         if self.mode == "realtime":
             if u is not None:
@@ -288,7 +288,7 @@ class PlantSimNode(Node):
             self.stale += 1
         else:
             self.u = u
-        self.fresh_log.append(u is not None)
+        self.loop.steps(u is not None)
         self.lockstep_advance()
 
     def on_disturbance(self, msg: Float64) -> None:
@@ -333,8 +333,7 @@ class PlantSimNode(Node):
             self.watchdog = False
             self.get_logger().info("watchdog: commands again")
         if self.commands:
-            self.fresh_log.append(self.fresh)
-            self.fresh_log.extend([False] * (periods - 1))
+            self.loop.steps(self.fresh, periods)
             self.stale += (not self.fresh) + periods - 1
         self.missed += periods - 1
         self.fresh = False
@@ -373,7 +372,7 @@ class PlantSimNode(Node):
             return
         if self.mode == "lockstep" and now - self._wait_since > self.lock_timeout:
             self.stale += 1
-            self.fresh_log.append(False)
+            self.loop.steps(False)
             self.get_logger().warning(
                 f"lockstep: no answer to state {self.k} within {self.lock_timeout} s; holding {self.u:g} V")
             self.lockstep_advance()
@@ -388,7 +387,7 @@ class PlantSimNode(Node):
 
     # -- reporting ----------------------------------------------------------------
     def summary(self) -> dict:
-        s = loop_summary(self.latencies, self.fresh_log, self.rate)
+        s = self.loop.summary(self.rate)
         s.update(clock=self.mode, published=self.n_published, commands=self.commands, dropped=self.dropped,
                  late=self.late, missed_samples=self.missed, end_stop_hits=self.hits,
                  disturbances=self.disturbances, t=self.t_k())
@@ -417,7 +416,7 @@ class PlantSimNode(Node):
         self.exit_timer.reset()
 
     def _exit(self) -> None:
-        raise SystemExit(0)
+        self.finished = True  # spin_node stops spinning
 
     def close(self) -> None:
         """Write the loop figures (log and ``stats_file``)."""
