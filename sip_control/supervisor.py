@@ -11,6 +11,14 @@ Modes
     The swing-up controller's voltage is forwarded.
 ``balance``
     The stabilizer's voltage is forwarded.
+``homing``
+    The supervisor's own gentle position loop drives the cart back to the
+    centre of the track, pendulum hanging (:meth:`Supervisor.homing_voltage`),
+    then returns to ``idle``. Entered from ``idle`` by ``home``: the way out
+    of a soft-limit fault, after which the cart may rest beyond the soft
+    limit where ``start`` is refused. The soft limit does not apply; the
+    cart moving further out than where homing began (plus
+    ``home_margin``) is a fault, as are a stale or non-finite state.
 ``fault``
     0 V until ``reset``. Entered, while running (``swing_up`` or
     ``balance``), on a stale state (no state for ``state_timeout``), a
@@ -45,14 +53,16 @@ import numpy as np
 
 from sip_plant.model import wrap_angle
 
-__all__ = ["IDLE", "SWING_UP", "BALANCE", "FAULT", "MODES", "SupervisorConfig", "Supervisor"]
+__all__ = ["IDLE", "SWING_UP", "BALANCE", "HOMING", "FAULT", "MODES", "SupervisorConfig", "Supervisor"]
 
 IDLE = "idle"
 SWING_UP = "swing_up"
 BALANCE = "balance"
+HOMING = "homing"
 FAULT = "fault"
-MODES = (IDLE, SWING_UP, BALANCE, FAULT)
+MODES = (IDLE, SWING_UP, BALANCE, HOMING, FAULT)
 RUNNING = (SWING_UP, BALANCE)
+MOVING = (SWING_UP, BALANCE, HOMING)  # the modes that drive the motor
 
 
 @dataclass(frozen=True)
@@ -77,6 +87,14 @@ class SupervisorConfig:
         at least ``catch_angle`` so that catch and release do not chatter.
     swing_up : bool
         Whether a swing-up controller is available.
+    home_gain : float
+        Homing: ``Vm = -home_gain * x`` (V/m); the motor's back EMF damps it.
+    home_voltage : float
+        Homing: ``|Vm|`` at most this (V).
+    home_tolerance : float
+        Homing ends when ``|x| < home_tolerance`` (m) and ``|xdot| < home_tolerance`` (m/s).
+    home_margin : float
+        Homing faults when ``|x|`` exceeds where it began by this (m).
     """
 
     voltage_limit: float = 10.0
@@ -87,6 +105,10 @@ class SupervisorConfig:
     release_angle: float = 0.6
     catch_voltage: float = 20.0
     swing_up: bool = True
+    home_gain: float = 20.0
+    home_voltage: float = 2.0
+    home_tolerance: float = 0.005
+    home_margin: float = 0.02
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -143,6 +165,7 @@ class Supervisor:
         self.transitions: list[tuple[float, str, str, str]] = []
         self.t: float | None = None
         self.X: np.ndarray | None = None
+        self.home_from = 0.0  # |x| where homing began (m)
 
     # -- operator commands ----------------------------------------------------
     def start(self) -> tuple[bool, str]:
@@ -175,6 +198,35 @@ class Supervisor:
                 "and no swing-up controller"
             )
         return True, f"started in {self.mode}"
+
+    def home(self) -> tuple[bool, str]:
+        """From ``idle``: drive the cart back to the centre of the track (``homing``).
+
+        Returns
+        -------
+        ok : bool
+        message : str
+        """
+        if self.mode != IDLE:
+            return False, f"in {self.mode}: home starts from idle" + (" (reset first)" if self.mode == FAULT else "")
+        if self.X is None:
+            return False, "no state received yet"
+        if not np.all(np.isfinite(self.X)):
+            return False, "last state is not finite"
+        self.home_from = abs(float(self.X[0]))
+        self._enter(HOMING, f"home: from x = {self.X[0]:.3f} m")
+        return True, f"homing from x = {self.X[0]:.3f} m"
+
+    def homing_voltage(self, X: np.ndarray) -> float:
+        """The homing loop: ``Vm = -home_gain * x``, clamped to ``+-home_voltage`` (V).
+
+        Proportional only: with the pendulum hanging, the cart's viscous
+        friction ``Beq`` and the back EMF of the motor force (2.32) damp it;
+        from the end of the track it reaches 5 mm in about 2 s
+        (``test_supervisor``).
+        """
+        lim = self.config.home_voltage
+        return min(max(-self.config.home_gain * float(X[0]), -lim), lim)
 
     def stop(self) -> tuple[bool, str]:
         """Back to ``idle`` (0 V); refused in ``fault`` (use :meth:`reset`)."""
@@ -218,10 +270,17 @@ class Supervisor:
         """
         X = np.asarray(X, dtype=float)
         self.t, self.X = t, X
-        if self.mode not in RUNNING:
+        if self.mode not in MOVING:
             return self.mode
         if not np.all(np.isfinite(X)):
             self._enter(FAULT, f"non-finite state {X.tolist()}")
+            return self.mode
+        if self.mode == HOMING:
+            c = self.config
+            if abs(X[0]) > max(self.home_from, c.soft_limit) + c.home_margin:
+                self._enter(FAULT, f"homing: cart at x = {X[0]:.4f} m, moving away from the centre")
+            elif abs(X[0]) < c.home_tolerance and abs(X[2]) < c.home_tolerance:
+                self._enter(IDLE, f"homed: x = {X[0] * 1e3:.1f} mm")
             return self.mode
         if abs(X[0]) > self.config.soft_limit:
             self._enter(FAULT, f"cart at x = {X[0]:.4f} m beyond the soft limit {self.config.soft_limit} m")
@@ -256,6 +315,8 @@ class Supervisor:
             if ok:
                 self._enter(BALANCE, f"catch: |alpha| = {abs(float(wrap_angle(self.X[1]))):.4f} rad, "
                             f"|alphadot| = {abs(self.X[3]):.4f} rad/s, stabilizer {u_stabilizer:.2f} V")
+        if self.mode == HOMING:
+            return self.homing_voltage(self.X), self.mode, self.reason
         if self.mode in RUNNING:
             name = self.active
             u = u_swingup if self.mode == SWING_UP else u_stabilizer
@@ -286,7 +347,7 @@ class Supervisor:
         bool
             True if this call entered the fault.
         """
-        if self.mode not in RUNNING or self.t is None:
+        if self.mode not in MOVING or self.t is None:
             return False
         age = now - self.t
         if age > self.config.state_timeout:

@@ -146,3 +146,62 @@ def test_config_from_mapping():
     assert c.voltage_limit == 5.0 and c.swing_up is False
     with pytest.raises(ValueError, match="unknown"):
         SupervisorConfig.from_mapping({"voltage": 5})
+
+
+def test_homing_brings_the_cart_back_from_beyond_the_soft_limit():
+    """After a soft-limit fault the cart rests out there: start is refused, home drives it back, start works."""
+    from sip_control.supervisor import HOMING
+    from sip_plant.integrate import Plant
+    from sip_plant.params import load_limits, load_params
+
+    p, limits = load_params(), load_limits()
+    s = started(DOWN)
+    assert s.observe(0.0, np.array([0.38, math.pi, 0.0, 0.0])) == FAULT  # beyond 0.35 m
+    s.reset()
+    ok, msg = s.start()
+    assert not ok and "soft limit" in msg
+    ok, msg = s.home()
+    assert ok and s.mode == HOMING and s.active is None, msg
+    plant = Plant(p, np.array([0.38, math.pi, 0.0, 0.0]), 1e-3, limits)
+    t, peak_u = 0.0, 0.0
+    while s.mode == HOMING and t < 10.0:
+        s.observe(t, plant.X)
+        u, _, _ = s.command(None, None)
+        peak_u = max(peak_u, abs(u))
+        plant.advance(u, 2)
+        t += 2e-3
+    assert s.mode == IDLE and "homed" in s.reason, (s.mode, s.reason)
+    assert t < 4.0  # about 2 s from 0.38 m (kp 20 V/m, 2 V)
+    assert abs(plant.X[0]) < s.config.home_tolerance
+    assert 1.5 < peak_u <= s.config.home_voltage
+    assert s.start()[0] and s.mode == SWING_UP
+
+
+def test_homing_refusals_and_faults():
+    from sip_control.supervisor import HOMING
+
+    s = Supervisor()
+    assert not s.home()[0]  # no state yet
+    s = started()
+    ok, msg = s.home()
+    assert not ok and "idle" in msg  # running: stop first
+    s.observe(0.0, np.array([0.4, 0.0, 0.0, 0.0]))
+    assert s.mode == FAULT
+    ok, msg = s.home()
+    assert not ok and "reset first" in msg
+    # moving away from the centre is a fault; so are a non-finite and a stale state
+    # homing began at 0.36 m: beyond 0.36 + 0.02 m is moving away (within it, the homing goes on)
+    for X, why in (([0.379, math.pi, 0.1, 0.0], None), ([0.381, math.pi, 0.1, 0.0], "moving away"),
+                   ([0.30, math.nan, 0.0, 0.0], "non-finite"), (None, "stale")):
+        s = Supervisor()
+        s.observe(0.0, np.array([0.36, math.pi, 0.0, 0.0]))
+        assert s.home()[0] and s.mode == HOMING
+        if X is None:
+            assert s.check_stale(1.0)
+        else:
+            s.observe(0.01, np.array(X))
+        if why is None:
+            assert s.mode == HOMING and s.command(None, None)[0] == -s.config.home_voltage
+            continue
+        assert s.mode == FAULT and why in s.reason, (why, s.reason)
+        assert s.command(None, None)[0] == 0.0

@@ -9,7 +9,9 @@ subscribes ``/sip/joint_states``, ``/sip/swingup/voltage``,
 ``/sip/mode`` (std_msgs/String, reliable, transient local: a late subscriber
 gets the current mode), ``/diagnostics`` (``sip/supervisor``); services
 (std_srvs/Trigger) ``/sip/supervisor/start``, ``/sip/supervisor/stop``,
-``/sip/supervisor/reset``.
+``/sip/supervisor/reset``, ``/sip/supervisor/home`` (drive the cart back to
+the centre of the track, e.g. after a soft-limit fault; see ``homing`` in
+:mod:`sip_control.supervisor`).
 
 Ordering: one answer per state
 ------------------------------
@@ -93,6 +95,10 @@ _DESCRIPTIONS = {
     "release_angle": "back to swing-up when |alpha| > release_angle (rad), >= catch_angle",
     "catch_voltage": "catch only when the stabilizer's own command is within +-catch_voltage (V); inf: any",
     "swing_up": "a swing-up controller is running (else start needs the catch region)",
+    "home_gain": "homing: Vm = -home_gain * x (V/m)",
+    "home_voltage": "homing: |Vm| at most this (V)",
+    "home_tolerance": "homing ends when |x| and |xdot| are below this (m, m/s)",
+    "home_margin": "homing faults when |x| exceeds where it began by this (m)",
 }
 
 
@@ -134,7 +140,8 @@ class SupervisorNode(Node):
         for c in CONTROLLERS:
             self.create_subscription(Float64, f"/sip/{c}/voltage", lambda m, c=c: self.on_voltage(c, m),
                                      CONTROL_QOS)
-        for name, op in (("start", self.sup.start), ("stop", self.sup.stop), ("reset", self.sup.reset)):
+        for name, op in (("start", self.sup.start), ("stop", self.sup.stop), ("reset", self.sup.reset),
+                         ("home", self.sup.home)):
             self.create_service(Trigger, f"/sip/supervisor/{name}", lambda req, res, op=op: self.on_trigger(op, res))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.01, self.watch, clock=steady)
