@@ -25,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="plant rates to measure (Hz, default 500 1000)")
     parser.add_argument("--params", help="ROS 2 params file (default: config/sip.yaml)")
     parser.add_argument("--method", help="stabilizer method (default lqr)")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="SCHED_FIFO priority of the loop's nodes (1-99, see sip launch); 0 = normal (default)")
     parser.add_argument("--log-dir", help="write each node's output to <dir>/<rate>/<node>.log "
                         "(default: a new temporary directory)")
 
@@ -38,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
         o = launch.GraphOptions(
             params=args.params, clock="realtime", rate=rate, duration=args.duration,
             initial_state=[0.0, math.radians(10.0), 0.0, 0.0], record=False, method=args.method,
+            rt_priority=args.rt_priority,
             log_dir=f"{args.log_dir}/{rate:g}" if args.log_dir else tempfile.mkdtemp(prefix="sip_bench_loop_"),
         )
         try:

@@ -40,6 +40,8 @@ NODES = {
     "recorder": "sip_control.nodes.recorder",
 }
 OPTIONAL = ("swingup", "recorder")
+#: The nodes of the control loop: those that ``--rt-priority`` schedules ahead of other work.
+LOOP = ("plant_sim", "plant_bridge", "stabilizer", "swingup", "supervisor")
 #: Defaults of the environment when absent: traffic stays on this machine, on its own domain.
 #: Set them to open the graph to a lab network (docs/faults.md).
 ENV_DEFAULTS = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "42"}
@@ -68,6 +70,7 @@ class GraphOptions:
     log_dir: str | None = None
     plant: str = "sim"
     port: str | None = None
+    rt_priority: int = 0
     extra: dict[str, list[str]] = field(default_factory=dict)
 
 
@@ -175,10 +178,35 @@ def _wait_for(nodes: list[str]) -> dict[str, int]:
     return out
 
 
-class Graph:
-    """The running processes of one launch."""
+def _fifo(priority: int):
+    """A ``preexec_fn``: SCHED_FIFO at ``priority`` for the child and every thread it starts, if permitted."""
+    def apply() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except OSError:
+            pass  # not permitted: normal scheduling; the parent reports it
+    return apply
 
-    def __init__(self, argvs: dict[str, list[str]], log_dir: str | None = None) -> None:
+
+class Graph:
+    """The running processes of one launch.
+
+    Parameters
+    ----------
+    argvs : dict
+        ``{node: argv}``, in start order.
+    log_dir : str, optional
+        Each node's output goes to ``<log_dir>/<node>.log``.
+    rt_priority : int
+        0: normal scheduling. 1..99: the nodes of :data:`LOOP` run under
+        SCHED_FIFO at this priority (real-time scheduling, ahead of every
+        normal process; needs CAP_SYS_NICE or root, else a warning and
+        normal scheduling). The recorder never does.
+    """
+
+    def __init__(self, argvs: dict[str, list[str]], log_dir: str | None = None, rt_priority: int = 0) -> None:
+        if not 0 <= rt_priority <= 99:
+            raise ValueError(f"rt_priority must be 0 (off) or 1..99, got {rt_priority}")
         self.procs: dict[str, subprocess.Popen] = {}
         self._logs = []
         for name, argv in argvs.items():
@@ -187,8 +215,12 @@ class Graph:
                 Path(log_dir).mkdir(parents=True, exist_ok=True)
                 out = open(Path(log_dir) / f"{name}.log", "w")
                 self._logs.append(out)
+            rt = rt_priority if name in LOOP else 0
             self.procs[name] = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                                start_new_session=True, env=graph_env())
+                                                start_new_session=True, env=graph_env(),
+                                                preexec_fn=_fifo(rt) if rt else None)
+            if rt and os.sched_getscheduler(self.procs[name].pid) != os.SCHED_FIFO:
+                print(f"sip launch: {name}: SCHED_FIFO not permitted, normal scheduling", file=sys.stderr)
 
     def exited(self) -> dict[str, int]:
         """The nodes that have exited, with their status."""
@@ -250,7 +282,7 @@ def run_graph(o: GraphOptions, wall_limit: float | None = None) -> tuple[int, di
         stop["sig"] = signum
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    graph = Graph(argvs, o.log_dir)
+    graph = Graph(argvs, o.log_dir, o.rt_priority)
     print(f"sip launch: started {', '.join(f'{n} (pid {p.pid})' for n, p in graph.procs.items())}",
           file=sys.stderr)
     t0 = time.monotonic()
@@ -313,6 +345,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plant", choices=("sim", "bridge"), default="sim",
                         help="simulated plant, or the cart's board on a serial port (default sim)")
     parser.add_argument("--port", help="with --plant bridge: the serial device (e.g. the pty of sip emulate)")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run the loop's nodes (plant, controllers, supervisor) under SCHED_FIFO at priority "
+                             "N (1-99; needs root or CAP_SYS_NICE); 0 = normal scheduling (default)")
 
 
 def options_from_args(args: argparse.Namespace) -> GraphOptions:
@@ -321,7 +356,7 @@ def options_from_args(args: argparse.Namespace) -> GraphOptions:
         params=args.params, clock=args.clock, rate=args.rate, duration=args.duration,
         initial_state=list(args.initial_state), record=args.record, bag=args.bag, storage=args.storage,
         method=args.method, autostart=args.autostart, stats_file=args.stats_file, log_dir=args.log_dir,
-        plant=args.plant, port=args.port,
+        plant=args.plant, port=args.port, rt_priority=args.rt_priority,
     )
 
 
