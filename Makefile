@@ -25,13 +25,12 @@ $(STAMP): requirements.txt setup.py
 demo: setup
 	$(BIN)/sip demo
 
-# The suite without the tests whose outcome depends on a real-time loop
-# keeping up on this machine (see the `realtime` marker in pyproject.toml).
+# The whole suite, the real-time tests included.
 test: setup
-	$(BIN)/python -m pytest -q -m "not realtime"
+	$(BIN)/python -m pytest -q
 
-# The real-time tests: the fault-injection graph scenarios, the soak, the
-# bridge system runs. Run them on a quiet machine.
+# Only the real-time tests: the fault-injection graph scenarios, the soak,
+# the bridge system runs (marker `realtime`).
 test-realtime: setup
 	$(BIN)/python -m pytest -q -m realtime
 

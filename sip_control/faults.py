@@ -55,9 +55,9 @@ LOSS_BOUND = 0.002
 GOAL = 0.050
 #: The detection timeout of a silent node (wall s) used by default: the supervisor's
 #: ``controller_timeout`` and ``state_timeout`` and the plant's ``command_timeout``.
-#: 1 s rides out the scheduling delays of a loaded 2-core machine (at load 10+ a
-#: process may not run for a few hundred ms); 0.03 s is what the 50 ms goal needs.
-TIMEOUT = 1.0
+#: 0.03 s is what the 50 ms goal needs; on a heavily loaded machine (load 5 and more on
+#: 2 cores) states can be that late and the supervisor faults by itself (the tests use more).
+TIMEOUT = 0.03
 
 
 def timeouts(t: float) -> dict[str, dict[str, float]]:
@@ -134,7 +134,7 @@ class Probe:
     def __init__(self) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64, String
 
@@ -143,7 +143,7 @@ class Probe:
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node("fault_probe", context=self.ctx)
-        self.exe = SingleThreadedExecutor(context=self.ctx)
+        self.exe = EventsExecutor(context=self.ctx)  # the executor of the nodes (sip_plant.nodes.spin)
         self.exe.add_node(self.node)
         self.modes: list[tuple[float, str]] = []
         self.voltages: list[tuple[float, float]] = []
@@ -565,6 +565,30 @@ def _faulted(s: Session, fault: str, expect: str, t0: float, reason: str, applie
     return Result(fault, expect, safe, "nothing", ok, f"reason: {why}" if ok else f"mode {p.mode}, reason {why!r}")
 
 
+def _homed(s: Session) -> Result:
+    """After the soft-limit fault: reset, ``home`` back to the centre, then ``start`` runs again."""
+    p = s.probe
+    fault, expect = "after the soft limit: reset, home, start", "homing to the centre, runs again"
+    time.sleep(1.0)  # the cart coasts to rest at 0 V
+    steps = [f"reset: {s.trigger('reset')[1]}"]
+    ok, text = s.trigger("start")
+    steps.append(f"start: {text}")
+    if ok:  # the cart came to rest inside the soft limit: nothing to home; stop to try homing all the same
+        steps.append(f"stop: {s.trigger('stop')[1]}")
+    x0 = p.states[-1][2] if p.states else math.nan
+    t0 = time.monotonic()
+    ok, text = s.trigger("home")
+    steps.append(f"home: {text}")
+    homed = ok and p.wait(lambda: any(t > t0 and m == "idle" for t, m in list(p.modes)), 15.0)
+    took = time.monotonic() - t0
+    why = p.diag.get("sip/supervisor", {}).get("reason", "")
+    x1 = p.states[-1][2] if p.states else math.nan
+    runs = homed and s.trigger("start")[0] and p.wait(lambda: p.mode in RUNNING, 5.0)
+    detail = f"x {x0:+.3f} m -> {x1:+.4f} m in {took:.1f} s ({why}); " + "; ".join(steps)
+    return Result(fault, expect, None, "nothing", bool(homed and "homed" in why and runs),
+                  detail + ("; started again" if runs else "; did not start again"))
+
+
 def group_bad_input(workdir: Path, report: Callable[[Result], None]) -> list[Result]:
     """Rogue states and commands, a frozen plant, a falling pendulum: one graph, reset between faults."""
     s = Session(workdir, [0.0, 0.02, 0.0, 0.0])
@@ -660,7 +684,9 @@ def _finish(s: Session, out: list[Result], exits: dict[str, int], report: Callab
         from msg_adapters.bag import topic_counts
 
         n_bag = topic_counts(s.bag).get("/sip/joint_states", 0) - s.probe.rogue_states
-        lost = f"bag: {stats['published'] - n_bag} of {stats['published']} states missing"
+        d = stats["published"] - n_bag
+        lost = (f"bag: {d} of {stats['published']} states missing" if d >= 0 else
+                f"bag: {-d} state(s) more than the plant's {stats['published']}")
         bag_ok = abs(stats["published"] - n_bag) <= max(1, LOSS_BOUND * stats["published"])
     for r in out:
         if r.lost == "nothing":
@@ -772,6 +798,7 @@ def group_limits(workdir: Path, report: Callable[[Result], None]) -> list[Result
             t0 = min([t0] + [t for t, m in list(p.modes) if m == FAULT and t > t0 - 0.5])
             add(_faulted(s, "cart beyond the soft limit", "fault, 0 V", t0, "soft limit"))
             out[-1].detail += " (time from the first state beyond it)"
+            add(_homed(s))
         else:
             add(Result("cart beyond the soft limit", "fault, 0 V", ok=False, detail="graph did not start"))
         time.sleep(0.5)

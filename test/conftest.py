@@ -50,3 +50,10 @@ def ros_env(monkeypatch):
         yield dict(os.environ)
     finally:
         fh.close()
+
+
+def pytest_collection_modifyitems(items) -> None:
+    """A ``realtime`` test is run once more if it fails: its outcome also depends on the machine's load."""
+    for item in items:
+        if item.get_closest_marker("realtime") and not item.get_closest_marker("flaky"):
+            item.add_marker(pytest.mark.flaky(reruns=1))

@@ -5,7 +5,7 @@ state and motor voltage to a file at exit), ``plant_bridge``, ``stabilizer``,
 ``supervisor``. The emulator holds the pendulum still (as a hand would) until
 the supervisor is balancing, then lets go (SIGUSR2).
 
-The loop runs at 250 Hz, the supervisor's stale-state timeout (and the
+The loop runs at 500 Hz; the supervisor's stale-state timeout (and the
 bridge's) is 0.25 s instead of 0.05 s (0.1 s) and its controller timeout 1 s:
 the emulator is a Python process sharing a loaded two-core machine with the
 nodes, and its state frames then come with gaps longer than a real board's.
@@ -30,7 +30,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 PARAMS = str(REPO / "config" / "sip.yaml")
-RATE = 250.0  # Hz: four Python processes at 500 Hz overload a shared two-core machine
+RATE = 500.0  # Hz
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.realtime]
 
@@ -202,3 +202,38 @@ def test_supervisor_faults_when_the_device_goes_silent(ros_env, tmp_path):
     assert "stale state" in logs["supervisor"]
     for name, text in logs.items():
         assert "Traceback" not in text, f"{name}: {text}"
+
+
+def test_swings_up_through_the_bridge_and_the_bag_analyses_like_a_simulated_run(ros_env, tmp_path):
+    """``sip launch --plant bridge`` from hanging: swing-up, catch, balance; ``sip analyze`` reads the bag."""
+    link, bag = str(tmp_path / "board"), tmp_path / "bag"
+    env = {**ros_env, "PYTHONPATH": str(REPO)}
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "sip_control.cli", "emulate", "--port-link", link, "--alpha0", "180",
+         "--record", str(tmp_path / "emulator.npz"), "--log-period", "0", "--nice", "-10"],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        line = emu.stdout.readline()
+        assert line.startswith("emulator: port"), line
+        run = subprocess.run(
+            [sys.executable, "-m", "sip_control.cli", "launch", "--plant", "bridge", "--port", link, "--rate",
+             str(RATE), "--duration", "20", "--record", "--bag", str(bag), "--log-dir", str(tmp_path / "logs")],
+            cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    finally:
+        emu.send_signal(signal.SIGINT)
+        emu.communicate(timeout=15)
+    logs = "\n".join(f"== {p.name}\n{p.read_text()[-2000:]}" for p in sorted((tmp_path / "logs").glob("*.log")))
+    assert run.returncode == 0, run.stderr + logs
+    rep = subprocess.run([sys.executable, "-m", "sip_control.cli", "analyze", str(bag)], cwd=REPO, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert rep.returncode == 0, rep.stderr
+    assert "caught after" in rep.stdout and "faults: none" in rep.stdout, rep.stdout
+    modes = [m for m in rep.stdout.splitlines() if m.startswith("modes:")][0]
+    assert "swing_up at" in modes and "balance at" in modes, modes
+    # the true angle (the emulator's record): upright and held over the last 3 s
+    rec = dict(np.load(tmp_path / "emulator.npz"))
+    t, alpha = rec["t"], rec["alpha"]
+    t_end = rec["t_command"].max()  # the last command: the end of the run
+    last = (t > t_end - 3.5) & (t < t_end - 0.5)
+    wrapped = np.abs(np.angle(np.exp(1j * alpha[last])))
+    assert last.sum() > 500 and np.max(wrapped) < math.radians(3.0), np.degrees(wrapped).max()

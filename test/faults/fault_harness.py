@@ -6,15 +6,16 @@ from pathlib import Path
 
 from sip_control.faults import format_result, run_groups, summary
 
-#: The tests' plant rate (Hz): the graph at 500 Hz does not keep up on a loaded 2-core machine (steps
-#: without a fresh command above 70 % at load 12), which makes the real-time loop fail for reasons that
-#: are not the injected fault. ``sip faults`` measures at 500 Hz.
-RATE = 100.0
+#: The tests' plant rate (Hz) and detection timeout (s). The 30 ms of the goal (``sip faults``) makes a
+#: loaded machine fault for want of CPU time (a 36 ms gap between states at load 5); the tests assert
+#: outcomes, so they keep a margin.
+RATE = 500.0
+TIMEOUT = 0.25
 
 
 def run_and_check(group: str, tmp: Path, lines: list[str]) -> list:
     """Run one scenario group; fail with every line if any fault was not handled as designed."""
-    results = run_groups([group], tmp, rate=RATE)
+    results = run_groups([group], tmp, rate=RATE, timeout=TIMEOUT)
     text = [format_result(r) for r in results]
     lines.extend(text)
     assert results, f"group {group} produced no results"

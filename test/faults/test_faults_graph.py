@@ -42,4 +42,5 @@ def test_track_limits(ros_env, tmp_path, fault_lines):
     results = run_and_check("limits", tmp_path, fault_lines)
     by = {r.fault: r for r in results}
     assert "soft limit" in by["cart beyond the soft limit"].detail
+    assert "homed" in by["after the soft limit: reset, home, start"].detail
     assert "logged by the plant" in by["cart into the end stop (soft limit off)"].detail
