@@ -570,20 +570,20 @@ def _homed(s: Session) -> Result:
     p = s.probe
     fault, expect = "after the soft limit: reset, home, start", "homing to the centre, runs again"
     time.sleep(1.0)  # the cart coasts to rest at 0 V
-    steps = [f"reset: {s.trigger('reset')[1]}"]
-    ok, text = s.trigger("start")
+    steps = [f"reset: {p.trigger('reset')[1]}"]
+    ok, text = p.trigger("start")
     steps.append(f"start: {text}")
     if ok:  # the cart came to rest inside the soft limit: nothing to home; stop to try homing all the same
-        steps.append(f"stop: {s.trigger('stop')[1]}")
+        steps.append(f"stop: {p.trigger('stop')[1]}")
     x0 = p.states[-1][2] if p.states else math.nan
     t0 = time.monotonic()
-    ok, text = s.trigger("home")
+    ok, text = p.trigger("home")
     steps.append(f"home: {text}")
     homed = ok and p.wait(lambda: any(t > t0 and m == "idle" for t, m in list(p.modes)), 15.0)
     took = time.monotonic() - t0
     why = p.diag.get("sip/supervisor", {}).get("reason", "")
     x1 = p.states[-1][2] if p.states else math.nan
-    runs = homed and s.trigger("start")[0] and p.wait(lambda: p.mode in RUNNING, 5.0)
+    runs = homed and p.trigger("start")[0] and p.wait(lambda: p.mode in RUNNING, 5.0)
     detail = f"x {x0:+.3f} m -> {x1:+.4f} m in {took:.1f} s ({why}); " + "; ".join(steps)
     return Result(fault, expect, None, "nothing", bool(homed and "homed" in why and runs),
                   detail + ("; started again" if runs else "; did not start again"))

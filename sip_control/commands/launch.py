@@ -47,9 +47,18 @@ LOOP = ("plant_sim", "plant_bridge", "stabilizer", "swingup", "supervisor")
 ENV_DEFAULTS = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "42"}
 
 
-def graph_env() -> dict[str, str]:
-    """The nodes' environment: this process's, with :data:`ENV_DEFAULTS` for absent variables."""
-    return {**ENV_DEFAULTS, **os.environ}
+def graph_env(clock: str = "realtime") -> dict[str, str]:
+    """The nodes' environment: this process's, with :data:`ENV_DEFAULTS` for absent variables.
+
+    In lockstep the nodes spin on rclpy's Python executor (``SIP_EXECUTOR=single``, unless
+    set): with the events executor a node now and then missed the first state or its answer
+    (2 of 8 lockstep test runs stalled on it, 0 of 8 with the Python executor), and
+    lockstep needs every message, not speed.
+    """
+    env = {**ENV_DEFAULTS, **os.environ}
+    if clock == "lockstep":
+        env.setdefault("SIP_EXECUTOR", "single")
+    return env
 
 
 @dataclass
@@ -128,7 +137,7 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
         if n == "plant_sim":
             argv += _p("clock", o.clock) + _p("rate", float(o.rate)) + _p("duration", float(o.duration))
             argv += _p("initial_state", o.initial_state) + _p("start_subscribers", listeners)
-            argv += _p("start_settle", 1.0 if lockstep else 0.5) + _p("lockstep_timeout", 30.0)
+            argv += _p("start_settle", 2.0 if lockstep else 0.5) + _p("lockstep_timeout", 30.0)
             argv += ["-p", "start_topics:=[" + ",".join(f"'{t}={k}'" for t, k in _wait_for(nodes).items()) + "]"]
             if o.stats_file:
                 argv += _p("stats_file", o.stats_file)
@@ -197,6 +206,8 @@ class Graph:
         ``{node: argv}``, in start order.
     log_dir : str, optional
         Each node's output goes to ``<log_dir>/<node>.log``.
+    clock : str
+        ``realtime`` or ``lockstep`` (see :func:`graph_env`).
     rt_priority : int
         0: normal scheduling. 1..99: the nodes of :data:`LOOP` run under
         SCHED_FIFO at this priority (real-time scheduling, ahead of every
@@ -204,7 +215,8 @@ class Graph:
         normal scheduling). The recorder never does.
     """
 
-    def __init__(self, argvs: dict[str, list[str]], log_dir: str | None = None, rt_priority: int = 0) -> None:
+    def __init__(self, argvs: dict[str, list[str]], log_dir: str | None = None, rt_priority: int = 0,
+                 clock: str = "realtime") -> None:
         if not 0 <= rt_priority <= 99:
             raise ValueError(f"rt_priority must be 0 (off) or 1..99, got {rt_priority}")
         self.procs: dict[str, subprocess.Popen] = {}
@@ -217,7 +229,7 @@ class Graph:
                 self._logs.append(out)
             rt = rt_priority if name in LOOP else 0
             self.procs[name] = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                                start_new_session=True, env=graph_env(),
+                                                start_new_session=True, env=graph_env(clock),
                                                 preexec_fn=_fifo(rt) if rt else None)
             if rt and os.sched_getscheduler(self.procs[name].pid) != os.SCHED_FIFO:
                 print(f"sip launch: {name}: SCHED_FIFO not permitted, normal scheduling", file=sys.stderr)
@@ -282,7 +294,7 @@ def run_graph(o: GraphOptions, wall_limit: float | None = None) -> tuple[int, di
         stop["sig"] = signum
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    graph = Graph(argvs, o.log_dir, o.rt_priority)
+    graph = Graph(argvs, o.log_dir, o.rt_priority, o.clock)
     print(f"sip launch: started {', '.join(f'{n} (pid {p.pid})' for n, p in graph.procs.items())}",
           file=sys.stderr)
     t0 = time.monotonic()
