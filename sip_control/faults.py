@@ -589,19 +589,23 @@ def _homed(s: Session) -> Result:
                   detail + ("; started again" if runs else "; did not start again"))
 
 
+def _collector(s: Session, group: str, out: list[Result], report: Callable[[Result], None]) -> Callable[[Result], None]:
+    """``add(result)`` for a group: tag it, append the session's note of spurious stops, keep and report it."""
+    def add(r: Result) -> None:
+        r.group = group
+        if s.note:
+            r.detail, s.note = r.detail + f"; {s.note}", ""
+        out.append(r)
+        report(r)
+    return add
+
+
 def group_bad_input(workdir: Path, report: Callable[[Result], None]) -> list[Result]:
     """Rogue states and commands, a frozen plant, a falling pendulum: one graph, reset between faults."""
     s = Session(workdir, [0.0, 0.02, 0.0, 0.0])
     p = s.probe
     out: list[Result] = []
-
-    def add(r: Result) -> None:
-        r.group = "bad_input"
-        if s.note:
-            r.detail, s.note = r.detail + f"; {s.note}", ""
-        out.append(r)
-        report(r)
-
+    add = _collector(s, "bad_input", out, report)
     try:
         if not s.wait_running():
             add(Result("graph start", "balance", ok=False, detail=f"mode {p.mode}"))
@@ -704,14 +708,7 @@ def group_kills(workdir: Path, report: Callable[[Result], None]) -> list[Result]
     s = Session(workdir, [0.0, 0.02, 0.0, 0.0], {"recorder": {"flush_period": 0.5}})
     p = s.probe
     out: list[Result] = []
-
-    def add(r: Result) -> None:
-        r.group = "kills"
-        if s.note:
-            r.detail, s.note = r.detail + f"; {s.note}", ""
-        out.append(r)
-        report(r)
-
+    add = _collector(s, "kills", out, report)
     try:
         if not s.wait_running():
             add(Result("graph start", "balance", ok=False, detail=f"mode {p.mode}"))
