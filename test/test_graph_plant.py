@@ -110,6 +110,8 @@ def test_lockstep_waits_for_each_answer_then_holds_on_timeout(ros_env):
             probe.pub_u.publish(Float64(data=1.0))
             assert probe.wait(lambda k=k: len(probe.states) == k + 1, 5.0)
         t = [s[0] for s in probe.states]
+        # /clock is published before each state, but the two topics may reach the probe in either order
+        assert probe.wait(lambda: len(probe.clock) >= len(t), 2.0)
         assert np.allclose(np.diff(t), 0.002, atol=1e-9) and probe.clock[: len(t)] == pytest.approx(t, abs=1e-9)
         # the disturbance pulse: an impulsive change of alpha before the next step
         probe.pub_d.publish(Float64(data=0.1))

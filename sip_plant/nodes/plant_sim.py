@@ -196,7 +196,6 @@ class PlantSimNode(Node):
         self.commands = 0
         self.dropped = 0
         self.late = 0
-        self.stale = 0
         self.hits = 0
         self.disturbances = 0
         self.missed = 0            # real time: periods integrated late, without a sample of their own
@@ -284,9 +283,7 @@ class PlantSimNode(Node):
         if self.n_answers < self.n_published:
             self.late += 1
             return
-        if u is None:
-            self.stale += 1
-        else:
+        if u is not None:
             self.u = u
         self.loop.steps(u is not None)
         self.lockstep_advance()
@@ -334,7 +331,6 @@ class PlantSimNode(Node):
             self.get_logger().info("watchdog: commands again")
         if self.commands:
             self.loop.steps(self.fresh, periods)
-            self.stale += (not self.fresh) + periods - 1
         self.missed += periods - 1
         self.fresh = False
         self.step(periods)
@@ -371,7 +367,6 @@ class PlantSimNode(Node):
                 self.get_logger().info("graph connected, first state published")
             return
         if self.mode == "lockstep" and now - self._wait_since > self.lock_timeout:
-            self.stale += 1
             self.loop.steps(False)
             self.get_logger().warning(
                 f"lockstep: no answer to state {self.k} within {self.lock_timeout} s; holding {self.u:g} V")
@@ -394,7 +389,7 @@ class PlantSimNode(Node):
         return s
 
     def publish_diagnostics(self) -> None:
-        level = WARN if (self.plant.at_stop or self.stale or self.dropped) else OK
+        level = WARN if (self.plant.at_stop or self.loop.stale or self.dropped) else OK
         msg = "finished" if self.done else ("at end stop" if self.plant.at_stop else "running")
         if self.watchdog or self.n_voltage_pubs > 1:
             level = ERROR
