@@ -147,6 +147,8 @@ def commands(o: GraphOptions) -> dict[str, list[str]]:
             argv += ["-p", "start_topics:=[" + ",".join(f"'{t}={k}'" for t, k in _wait_for(nodes).items()) + "]"]
         elif n != "recorder":  # the recorder stamps with receive times and polls on wall time
             argv += _p("use_sim_time", lockstep)
+        if n in ("stabilizer", "swingup", "supervisor"):  # their command reaches every listener before they start
+            argv += _p("min_subscribers", 2 if record else 1)
         if n == "stabilizer" and o.method:
             argv += _p("method", o.method)
         if n == "supervisor":

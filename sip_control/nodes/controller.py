@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -13,7 +16,37 @@ from msg_adapters.qos import CONTROL_QOS
 from msg_adapters.scalar import float_to_msg
 from sip_control.nodes.tunable import Tunable
 
-__all__ = ["ControllerNode"]
+__all__ = ["ControllerNode", "subscribe_when_matched"]
+
+
+def subscribe_when_matched(node: Node, pub: Any, subscribe: Callable[[], Any], ready: str) -> None:
+    """Call ``subscribe()`` once ``pub`` is matched with ``min_subscribers`` subscriptions, then log ``ready``.
+
+    Declares the parameter ``min_subscribers`` (default 1). Checked every
+    20 ms on the steady clock (in lockstep the ROS clock stands still until
+    the plant starts).
+    """
+    n = node.declare_parameter("min_subscribers", 1, ParameterDescriptor(
+        description="subscribe to the states once this many subscriptions match this node's command "
+                    "publisher (supervisor, recorder)", read_only=True)).value
+    state: dict[str, Any] = {"timer": None}
+
+    def check() -> None:
+        if pub.get_subscription_count() < n:
+            return
+        if state["timer"] is not None:
+            state["timer"].cancel()
+            state["timer"] = None
+        elif state.get("done"):
+            return
+        state["done"] = True
+        subscribe()
+        node.get_logger().info(ready)
+
+    if pub.get_subscription_count() >= n:
+        check()
+    else:
+        state["timer"] = node.create_timer(0.02, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 class ControllerNode(Node):
@@ -21,6 +54,13 @@ class ControllerNode(Node):
 
     Subclasses declare their parameters, then call :meth:`serve` with the
     live-tunable law. A broken state message is dropped and counted.
+
+    The node subscribes to the states only once its own publisher is matched
+    with ``min_subscribers`` subscriptions (the supervisor, and the recorder
+    when there is one; :func:`subscribe_when_matched`): the plant starts when
+    it sees the controllers' subscriptions, and by then their answers reach
+    the supervisor. Without it the first answer of a run was now and then
+    lost (the supervisor's reader not yet matched), which stalls lockstep.
     """
 
     def serve(self, law: Tunable[Any], topic: str) -> None:
@@ -29,8 +69,9 @@ class ControllerNode(Node):
         self.dropped = 0
         self.answered = 0
         self.pub = self.create_publisher(Float64, topic, CONTROL_QOS)
-        self.create_subscription(JointState, "/sip/joint_states", self.on_state, CONTROL_QOS)
-        self.get_logger().info(f"{self.get_name()} ready: {law.current!r}")
+        subscribe_when_matched(self, self.pub, lambda: self.create_subscription(
+            JointState, "/sip/joint_states", self.on_state, CONTROL_QOS),
+            f"{self.get_name()} ready: {law.current!r}")
 
     def on_state(self, msg: JointState) -> None:
         decoded = try_msg_to_state(msg)

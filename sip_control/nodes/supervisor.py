@@ -53,7 +53,9 @@ faults (and the plant holds 0 V while there are two).
 Parameters: the thresholds of :class:`~sip_control.supervisor.SupervisorConfig`
 (``voltage_limit`` defaults to ``limits.voltage``, ``soft_limit`` to
 ``limits.track - 0.05``), changeable at run time; ``controller_timeout`` (s);
-``autostart`` (start at the first state).
+``autostart`` (start at the first state); ``min_subscribers`` (the states are
+subscribed once ``/sip/voltage`` is matched with this many subscriptions:
+the plant, and the recorder when there is one).
 """
 
 from __future__ import annotations
@@ -74,6 +76,7 @@ from msg_adapters.diagnostics import ERROR, OK, diagnostic_array
 from msg_adapters.joint_state import try_msg_to_state
 from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
 from msg_adapters.scalar import float_to_msg, mode_to_msg
+from sip_control.nodes.controller import subscribe_when_matched
 from sip_control.nodes.tunable import Tunable
 from sip_control.supervisor import FAULT, Supervisor, SupervisorConfig
 from sip_plant.nodes.ros_params import declare_model
@@ -135,7 +138,6 @@ class SupervisorNode(Node):
         self.pub_u = self.create_publisher(Float64, "/sip/voltage", CONTROL_QOS)
         self.pub_mode = self.create_publisher(String, "/sip/mode", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_subscription(JointState, "/sip/joint_states", self.on_state, CONTROL_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, DIAGNOSTICS_QOS)
         for c in CONTROLLERS:
             self.create_subscription(Float64, f"/sip/{c}/voltage", lambda m, c=c: self.on_voltage(c, m),
@@ -147,7 +149,10 @@ class SupervisorNode(Node):
         self.create_timer(0.01, self.watch, clock=steady)
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
         self.publish_mode()
-        self.get_logger().info(f"supervisor ready ({'lockstep' if self.lockstep else 'real time'})")
+        # the states only once /sip/voltage reaches the plant (and the recorder): see ControllerNode
+        subscribe_when_matched(self, self.pub_u, lambda: self.create_subscription(
+            JointState, "/sip/joint_states", self.on_state, CONTROL_QOS),
+            f"supervisor ready ({'lockstep' if self.lockstep else 'real time'})")
 
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
