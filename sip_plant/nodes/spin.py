@@ -9,9 +9,8 @@ three hops of the control loop (plant -> stabilizer -> supervisor -> plant)
 this is what keeps the state-to-command latency well inside a 500 Hz period
 (``sip bench-loop``, docs/nodes.md). ``SIP_EXECUTOR=single`` in the
 environment selects the ``SingleThreadedExecutor`` instead, for comparison;
-``sip launch --clock lockstep`` sets it, because under the events executor
-a node now and then missed the first message of a run, which stalls a
-lockstep loop (see :func:`sip_control.commands.launch.graph_env`).
+``sip launch --clock lockstep`` sets it (see
+:func:`sip_control.commands.launch.graph_env`).
 
 The events executor is driven by ``spin_once`` in a loop: its ``spin()`` in
 this rclpy release (7.1.6) busy-waits without running a callback. Nor does
