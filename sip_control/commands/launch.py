@@ -51,9 +51,10 @@ def graph_env(clock: str = "realtime") -> dict[str, str]:
     """The nodes' environment: this process's, with :data:`ENV_DEFAULTS` for absent variables.
 
     In lockstep the nodes spin on rclpy's Python executor (``SIP_EXECUTOR=single``, unless
-    set): lockstep needs every message, not speed, and the Python executor is the one its
-    tests have run clean on. (Lockstep runs that lost a first answer were first blamed on
-    the events executor; the cause was a publisher not yet matched, see
+    set): lockstep needs every message, not speed, and the Python executor is the one
+    lockstep was first validated on (test_graph_lockstep's equality with ``simulate``).
+    (Lockstep runs that lost a first answer were first blamed on the events executor;
+    the cause was a publisher not yet matched, see
     :class:`sip_control.nodes.controller.ControllerNode`.)
     """
     env = {**ENV_DEFAULTS, **os.environ}
