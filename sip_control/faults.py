@@ -437,8 +437,6 @@ class Session:
             self.spurious.append(why)
             ok, text = self.resume(max(1.0, end - time.monotonic()))
             notes.append(f"{why} -> {text}")
-            if "beyond the soft limit" in text:
-                break  # the cart rests beyond it: nothing starts until it is moved
         if notes:
             self.note = f"cleared {len(notes)} spurious stop(s) first: " + "; ".join(notes)
         return self.note
@@ -452,17 +450,28 @@ class Session:
         ok, text = p.trigger("reset")
         if not ok:
             return False, f"reset refused: {text}"
+        homed = ""
         for _ in range(50):
             ok, text = p.trigger("start")
             if ok:
                 break
+            if "beyond the soft limit" in text and not homed:
+                # the fault left the cart out there (e.g. the plant held a swing-up command until its
+                # watchdog tripped): drive it back to the centre first, as an operator would
+                t_home = time.monotonic()
+                ok_home, homed = p.trigger("home")
+                if ok_home:
+                    p.wait(lambda t_home=t_home: any(r > t_home and m == "idle" for r, m in list(p.modes)), 15.0)
+                homed = homed or "home refused"
+                continue
             time.sleep(0.02)
         if not ok:
-            return False, f"start refused: {text}"
+            return False, f"start refused: {text}" + (f" ({homed})" if homed else "")
         t = time.monotonic()
         running = p.wait(lambda: p.mode in RUNNING and sum(1 for s, v in list(p.voltages) if s > t and v != 0.0) > 100,
                          timeout)
-        return running, f"after reset: {p.mode}" + ("" if running else " without commands")
+        return running, (f"after reset{', ' + homed if homed else ''}: {p.mode}"
+                         + ("" if running else " without commands"))
 
     def logs(self) -> dict[str, str]:
         out = {}

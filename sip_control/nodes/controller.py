@@ -20,7 +20,7 @@ __all__ = ["ControllerNode", "subscribe_when_matched"]
 
 
 def subscribe_when_matched(node: Node, pub: Any, subscribe: Callable[[], Any], ready: str) -> None:
-    """Call ``subscribe()`` once ``pub`` is matched with ``min_subscribers`` subscriptions, then log ``ready``.
+    """Log ``ready``; call ``subscribe()`` once ``pub`` is matched with ``min_subscribers`` subscriptions.
 
     Declares the parameter ``min_subscribers`` (default 1). Checked every
     20 ms on the steady clock (in lockstep the ROS clock stands still until
@@ -41,8 +41,10 @@ def subscribe_when_matched(node: Node, pub: Any, subscribe: Callable[[], Any], r
             return
         state["done"] = True
         subscribe()
-        node.get_logger().info(ready)
+        node.get_logger().info(f"states subscribed: {pub.topic_name} matched with "
+                               f"{pub.get_subscription_count()} subscription(s)")
 
+    node.get_logger().info(ready)
     if pub.get_subscription_count() >= n:
         check()
     else:
