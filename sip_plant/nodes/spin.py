@@ -21,6 +21,7 @@ null argument to internal routine``), so no node here uses them.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from collections.abc import Callable
 
@@ -29,6 +30,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 RCLError = rclpy_implementation.RCLError
 EXECUTORS = ("events", "single")
@@ -81,17 +83,22 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None, execut
         Exit status: 0 after a clean shutdown, 2 for a configuration error.
     """
     try:
-        rclpy.init(args=args)
+        # rclpy's own handlers would raise KeyboardInterrupt inside whatever callback runs, which
+        # the events executor turns into a RuntimeError; a flag, checked between spins, stops cleanly
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as e:  # e.g. a params file rcl cannot parse
         print(f"error: {e}", file=sys.stderr)
         return 2
+    stop: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     status = 0
     try:
         ex = make_executor(executor)
         node = factory()
         ex.add_node(node)
-        while rclpy.ok() and not getattr(node, "finished", False):
+        while rclpy.ok() and not stop and not getattr(node, "finished", False):
             ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -109,4 +116,6 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None, execut
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return status
