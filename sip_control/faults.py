@@ -255,6 +255,12 @@ class Probe:
         r = self._call(self._trig[name], Trigger.Request())
         return (False, "no answer") if r is None else (bool(r.success), str(r.message))
 
+    def home(self, timeout: float = 15.0) -> tuple[bool, str]:
+        """Call ``home`` and wait until the supervisor is back in ``idle`` (the cart at the centre)."""
+        t0 = time.monotonic()
+        ok, text = self.trigger("home")
+        return ok and self.wait(lambda: any(t > t0 and m == "idle" for t, m in list(self.modes)), timeout), text
+
     def set_params(self, node: str, **values: Any) -> list[tuple[bool, str]]:
         """``<node>/set_parameters`` (what ``ros2 param set`` calls): ``[(successful, reason)]``."""
         from rcl_interfaces.srv import SetParameters
@@ -458,11 +464,7 @@ class Session:
             if "beyond the soft limit" in text and not homed:
                 # the fault left the cart out there (e.g. the plant held a swing-up command until its
                 # watchdog tripped): drive it back to the centre first, as an operator would
-                t_home = time.monotonic()
-                ok_home, homed = p.trigger("home")
-                if ok_home:
-                    p.wait(lambda t_home=t_home: any(r > t_home and m == "idle" for r, m in list(p.modes)), 15.0)
-                homed = homed or "home refused"
+                homed = p.home()[1] or "home refused"
                 continue
             time.sleep(0.02)
         if not ok:
@@ -586,9 +588,8 @@ def _homed(s: Session) -> Result:
         steps.append(f"stop: {p.trigger('stop')[1]}")
     x0 = p.states[-1][2] if p.states else math.nan
     t0 = time.monotonic()
-    ok, text = p.trigger("home")
+    homed, text = p.home()
     steps.append(f"home: {text}")
-    homed = ok and p.wait(lambda: any(t > t0 and m == "idle" for t, m in list(p.modes)), 15.0)
     took = time.monotonic() - t0
     why = p.diag.get("sip/supervisor", {}).get("reason", "")
     x1 = p.states[-1][2] if p.states else math.nan

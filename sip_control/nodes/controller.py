@@ -29,26 +29,16 @@ def subscribe_when_matched(node: Node, pub: Any, subscribe: Callable[[], Any], r
     n = node.declare_parameter("min_subscribers", 1, ParameterDescriptor(
         description="subscribe to the states once this many subscriptions match this node's command "
                     "publisher (supervisor, recorder)", read_only=True)).value
-    state: dict[str, Any] = {"timer": None}
 
     def check() -> None:
-        if pub.get_subscription_count() < n:
-            return
-        if state["timer"] is not None:
-            state["timer"].cancel()
-            state["timer"] = None
-        elif state.get("done"):
-            return
-        state["done"] = True
-        subscribe()
-        node.get_logger().info(f"states subscribed: {pub.topic_name} matched with "
-                               f"{pub.get_subscription_count()} subscription(s)")
+        if pub.get_subscription_count() >= n:
+            timer.cancel()
+            subscribe()
+            node.get_logger().info(f"states subscribed: {pub.topic_name} matched with "
+                                   f"{pub.get_subscription_count()} subscription(s)")
 
     node.get_logger().info(ready)
-    if pub.get_subscription_count() >= n:
-        check()
-    else:
-        state["timer"] = node.create_timer(0.02, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    timer = node.create_timer(0.02, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 class ControllerNode(Node):
