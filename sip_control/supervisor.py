@@ -88,11 +88,18 @@ class SupervisorConfig:
     swing_up : bool
         Whether a swing-up controller is available.
     home_gain : float
-        Homing: ``Vm = -home_gain * x`` (V/m); the motor's back EMF damps it.
+        Homing: ``Vm = -home_gain * x - home_damping * xdot`` (V/m).
+    home_damping : float
+        Homing: the damping term's gain (V s/m), on top of the motor's back EMF.
     home_voltage : float
         Homing: ``|Vm|`` at most this (V).
     home_tolerance : float
-        Homing ends when ``|x| < home_tolerance`` (m) and ``|xdot| < home_tolerance`` (m/s).
+        Homing ends when ``|x| < home_tolerance`` (m) and ``|xdot| < home_rate``.
+    home_rate : float
+        Homing ends when ``|xdot| < home_rate`` (m/s) and the cart is within
+        ``home_tolerance``. Not smaller: a swinging pendulum keeps the cart
+        moving at the pendulum's frequency until its swing decays, which
+        takes 10-16 s from a large swing (``test_supervisor``).
     home_margin : float
         Homing faults when ``|x|`` exceeds where it began by this (m).
     """
@@ -106,8 +113,10 @@ class SupervisorConfig:
     catch_voltage: float = 20.0
     swing_up: bool = True
     home_gain: float = 20.0
+    home_damping: float = 2.0
     home_voltage: float = 2.0
     home_tolerance: float = 0.005
+    home_rate: float = 0.1
     home_margin: float = 0.02
 
     def __post_init__(self) -> None:
@@ -218,15 +227,18 @@ class Supervisor:
         return True, f"homing from x = {self.X[0]:.3f} m"
 
     def homing_voltage(self, X: np.ndarray) -> float:
-        """The homing loop: ``Vm = -home_gain * x``, clamped to ``+-home_voltage`` (V).
+        """The homing loop: ``Vm = -home_gain * x - home_damping * xdot``, clamped to ``+-home_voltage`` (V).
 
-        Proportional only: with the pendulum hanging, the cart's viscous
-        friction ``Beq`` and the back EMF of the motor force (2.32) damp it;
-        from the end of the track it reaches 5 mm in about 2 s
-        (``test_supervisor``).
+        A PD loop on the cart alone; the cart's viscous friction ``Beq`` and
+        the back EMF of the motor force (2.32) add to its damping. The
+        pendulum is left to swing: from the end of the track, with the
+        pendulum hanging or swinging up to 3.1 rad, it ends in 2-4 s
+        (``test_supervisor``), and the cart then stays within 5 cm of the
+        centre at 0 V.
         """
-        lim = self.config.home_voltage
-        return min(max(-self.config.home_gain * float(X[0]), -lim), lim)
+        c = self.config
+        lim = c.home_voltage
+        return min(max(-c.home_gain * float(X[0]) - c.home_damping * float(X[2]), -lim), lim)
 
     def stop(self) -> tuple[bool, str]:
         """Back to ``idle`` (0 V); refused in ``fault`` (use :meth:`reset`)."""
@@ -279,7 +291,7 @@ class Supervisor:
             c = self.config
             if abs(X[0]) > max(self.home_from, c.soft_limit) + c.home_margin:
                 self._enter(FAULT, f"homing: cart at x = {X[0]:.4f} m, moving away from the centre")
-            elif abs(X[0]) < c.home_tolerance and abs(X[2]) < c.home_tolerance:
+            elif abs(X[0]) < c.home_tolerance and abs(X[2]) < c.home_rate:
                 self._enter(IDLE, f"homed: x = {X[0] * 1e3:.1f} mm")
             return self.mode
         if abs(X[0]) > self.config.soft_limit:

@@ -171,10 +171,40 @@ def test_homing_brings_the_cart_back_from_beyond_the_soft_limit():
         plant.advance(u, 2)
         t += 2e-3
     assert s.mode == IDLE and "homed" in s.reason, (s.mode, s.reason)
-    assert t < 4.0  # about 2 s from 0.38 m (kp 20 V/m, 2 V)
+    assert t < 4.0  # about 2.5 s from 0.38 m (20 V/m, 2 V s/m, 2 V)
     assert abs(plant.X[0]) < s.config.home_tolerance
     assert 1.5 < peak_u <= s.config.home_voltage
     assert s.start()[0] and s.mode == SWING_UP
+
+
+@pytest.mark.parametrize("swing", [1.0, 2.0, 2.8, 3.1])
+def test_homing_does_not_wait_for_a_swinging_pendulum(swing):
+    """After a soft-limit fault the pendulum has fallen and swings; homing ends on the cart alone, in seconds."""
+    from sip_control.supervisor import HOMING
+    from sip_plant.integrate import Plant
+    from sip_plant.params import load_limits, load_params
+
+    p, limits = load_params(), load_limits()
+    X0 = np.array([-0.388, math.pi + swing, 0.0, 0.0])
+    s = Supervisor()
+    s.observe(0.0, X0)
+    assert s.home()[0] and s.mode == HOMING
+    plant = Plant(p, X0, 1e-3, limits)
+    t = 0.0
+    while s.mode == HOMING and t < 20.0:
+        u, _, _ = s.command(None, None)
+        plant.advance(u, 2)
+        t += 2e-3
+        s.observe(t, plant.X.copy())
+    assert s.mode == IDLE and "homed" in s.reason, (t, s.mode, s.reason)
+    assert t < 5.0, t  # proportional only (no damping term, 5 mm/s): 10-16 s
+    # at 0 V afterwards the swinging pendulum moves the cart, but it stays near the centre
+    far = 0.0
+    for _ in range(2500):
+        plant.advance(0.0, 2)
+        far = max(far, abs(plant.X[0]))
+    assert far < 0.1, far
+    assert s.start()[0]
 
 
 def test_homing_refusals_and_faults():

@@ -98,9 +98,11 @@ _DESCRIPTIONS = {
     "release_angle": "back to swing-up when |alpha| > release_angle (rad), >= catch_angle",
     "catch_voltage": "catch only when the stabilizer's own command is within +-catch_voltage (V); inf: any",
     "swing_up": "a swing-up controller is running (else start needs the catch region)",
-    "home_gain": "homing: Vm = -home_gain * x (V/m)",
+    "home_gain": "homing: Vm = -home_gain * x - home_damping * xdot (V/m)",
+    "home_damping": "homing: the gain on xdot (V s/m)",
     "home_voltage": "homing: |Vm| at most this (V)",
-    "home_tolerance": "homing ends when |x| and |xdot| are below this (m, m/s)",
+    "home_tolerance": "homing ends when |x| is below this (m) and |xdot| below home_rate",
+    "home_rate": "homing ends when |xdot| is below this (m/s) and |x| below home_tolerance",
     "home_margin": "homing faults when |x| exceeds where it began by this (m)",
 }
 
