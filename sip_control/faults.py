@@ -459,7 +459,8 @@ class Session:
         homed = ""
         for _ in range(50):
             ok, text = p.trigger("start")
-            if ok:
+            if ok or "already running" in text:  # e.g. a restarted supervisor's autostart came first
+                ok = True
                 break
             if "beyond the soft limit" in text and not homed:
                 # the fault left the cart out there (e.g. the plant held a swing-up command until its
@@ -746,6 +747,13 @@ def group_kills(workdir: Path, report: Callable[[Result], None]) -> list[Result]
                    f"plant watchdog {'on' if wd else 'off'}, trips {p.value('sip/plant_sim', 'watchdog_trips'):g}")
         s.restart("supervisor")  # autostart: it starts again at its first state
         t1 = time.monotonic()
+        # The killed supervisor's publisher stays in the graph until its participant's lease ends
+        # (about 20 s): until then the plant sees two publishers on /sip/voltage and holds 0 V.
+        # And if the held command took the cart beyond the soft limit, autostart is refused.
+        p.wait(lambda: any(t > t1 for t, _ in list(p.modes))
+               and p.diag.get("sip/plant_sim", {}).get("voltage_publishers") == "1", 60.0)
+        if p.mode not in RUNNING:
+            s.ensure_running(60.0)
         again = p.wait(lambda: any(t > t1 and m in RUNNING for t, m in list(p.modes))
                        and p.diag.get("sip/plant_sim", {}).get("watchdog") == "False", 60.0)
         r.ok, r.detail = r.ok and again, r.detail + f"; restarted: {p.mode}"
