@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # name -> module; listed in the order a newcomer meets them.
@@ -52,6 +53,10 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
+    from sip_control.commands.launch import ENV_DEFAULTS
+
+    for k, v in ENV_DEFAULTS.items():  # this process's own ROS contexts (probes) join the nodes' graph
+        os.environ.setdefault(k, v)
     try:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:

@@ -45,6 +45,7 @@ def ros_env(monkeypatch):
     dom, fh = _claim_domain()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(dom))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")  # as sip launch (ENV_DEFAULTS)
     monkeypatch.setenv("PYTHONUNBUFFERED", "1")
     try:
         yield dict(os.environ)

@@ -92,7 +92,7 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None, execut
     stop: list[int] = []
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
+    node = ex = None
     status = 0
     try:
         ex = make_executor(executor)
@@ -114,6 +114,13 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None, execut
             close = getattr(node, "close", None)
             if close is not None:
                 close()
+        if ex is not None:
+            # Before the node is destroyed: an events executor that still held the node's event
+            # handlers when it was deallocated after the context's shutdown segfaulted (seen once,
+            # at the stop of a graph whose supervisor had been killed; rclpy issue 1644 is alike).
+            ex.shutdown()
+            ex = None
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
