@@ -744,7 +744,8 @@ def group_kills(workdir: Path, report: Callable[[Result], None]) -> list[Result]
         wd = p.diag.get("sip/plant_sim", {}).get("watchdog") == "True"
         r = Result("supervisor killed (SIGKILL)", "plant watchdog holds 0 V",
                    None if tz is None else tz - t0, "commands after the kill", tz is not None and wd,
-                   f"plant watchdog {'on' if wd else 'off'}, trips {p.value('sip/plant_sim', 'watchdog_trips'):g}")
+                   f"plant watchdog {'on' if wd else 'off'}, trips {p.value('sip/plant_sim', 'watchdog_trips'):g}, "
+                   f"plant's longest gap so far {1e3 * p.value('sip/plant_sim', 'longest_gap', math.nan):.0f} ms")
         s.restart("supervisor")  # autostart: it starts again at its first state
         t1 = time.monotonic()
         # The killed supervisor's publisher stays in the graph until its participant's lease ends

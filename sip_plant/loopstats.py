@@ -36,6 +36,7 @@ class LoopRecord:
         self.latency_max = math.nan
         self.samples = 0
         self.stale = 0
+        self.longest = 0  # the most periods integrated in one step (1: never late)
 
     def latency(self, seconds: float) -> None:
         """Record one state-to-command latency (s)."""
@@ -49,6 +50,7 @@ class LoopRecord:
         """Record ``periods`` plant steps, the first with or without a fresh command, the others without."""
         self.samples += periods
         self.stale += (not fresh) + periods - 1
+        self.longest = max(self.longest, periods)
 
     def quantile(self, q: float) -> float:
         """The ``q`` quantile of the latencies (s, bin centre; NaN if none)."""
@@ -68,6 +70,7 @@ class LoopRecord:
             "latency_max": self.latency_max,
             "stale_steps": self.stale,
             "stale_share": self.stale / self.samples if self.samples else math.nan,
+            "longest_gap": self.longest / rate if self.samples else math.nan,
         }
 
 
@@ -90,7 +93,9 @@ def loop_summary(latencies: Sequence[float] | Iterable[float], fresh: Sequence[b
     dict
         ``rate`` (Hz), ``samples``, ``answered``, ``latency_median``,
         ``latency_p99``, ``latency_max`` (s, NaN if none; quantiles to 1 us),
-        ``stale_steps`` and ``stale_share`` (0..1).
+        ``stale_steps`` and ``stale_share`` (0..1), ``longest_gap``: the
+        longest time between two published states (s; a late tick publishes
+        once for all the periods it integrates).
     """
     rec = LoopRecord()
     for v in latencies:
@@ -106,4 +111,5 @@ def format_summary(s: dict[str, float]) -> str:
         f"{s['rate']:.0f} Hz: {s['samples']} steps, latency median {1e3 * s['latency_median']:.3f} ms, "
         f"p99 {1e3 * s['latency_p99']:.3f} ms, max {1e3 * s['latency_max']:.3f} ms; "
         f"steps without a fresh command {s['stale_steps']} ({100 * s['stale_share']:.3f} %)"
+        + (f"; longest gap between states {1e3 * s['longest_gap']:.1f} ms" if "longest_gap" in s else "")
     )

@@ -28,7 +28,9 @@ def test_stale_steps_and_late_periods():
     s = rec.summary(1000.0)
     assert (s["samples"], s["stale_steps"]) == (5, 3)
     assert s["stale_share"] == 0.6
+    assert s["longest_gap"] == 0.003  # the late tick: three periods of 1 ms between two states
     assert math.isnan(s["latency_median"]) and "5 steps" in format_summary(s)
+    assert "longest gap between states 3.0 ms" in format_summary(s)
 
 
 def test_memory_does_not_grow_with_the_run():
