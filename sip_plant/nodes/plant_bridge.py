@@ -45,19 +45,17 @@ import threading
 import time
 
 import serial
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from msg_adapters.diagnostics import ERROR, OK, WARN, diagnostic_array
 from msg_adapters.joint_state import stamp_to_sec, state_to_msg
-from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
 from sip_plant.link import CART_RESOLUTION, DEFAULT_CUTOFF, PENDULUM_RESOLUTION, HostLink, Sample
 from sip_plant.model import motor_force
+from sip_plant.nodes.plant_io import plant_topics
 from sip_plant.nodes.ros_params import declare_model
 from sip_plant.nodes.spin import spin_node
 from sip_plant.nodes.start import graph_connected, parse_start_topics
@@ -122,11 +120,8 @@ class PlantBridgeNode(Node):
         self._last_open = -math.inf
         self._running = True
 
-        self.pub_state = self.create_publisher(JointState, "/sip/joint_states", CONTROL_QOS)
-        self.pub_applied = self.create_publisher(Float64, "/sip/applied_voltage", CONTROL_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_subscription(Float64, "/sip/voltage", self.on_voltage, CONTROL_QOS)
-        self.create_subscription(Float64, "/sip/disturbance", self.on_disturbance, CONTROL_QOS)
+        pubs = plant_topics(self, self.on_voltage, self.on_disturbance)
+        self.pub_state, self.pub_applied, self.pub_diag = pubs.state, pubs.applied, pubs.diag
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
         self.create_timer(0.02, self.housekeeping, clock=steady)

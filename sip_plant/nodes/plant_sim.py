@@ -92,22 +92,21 @@ import sys
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from msg_adapters.diagnostics import ERROR, OK, WARN, diagnostic_array
 from msg_adapters.joint_state import sec_to_stamp, stamp_to_sec, state_to_msg
-from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
+from msg_adapters.qos import CONTROL_QOS
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
 from sip_plant.integrate import Plant, steps_per_sample
 from sip_plant.loopstats import LoopRecord, format_summary
 from sip_plant.model import motor_force
+from sip_plant.nodes.plant_io import plant_topics
 from sip_plant.nodes.ros_params import declare_model
 from sip_plant.nodes.spin import spin_node
 from sip_plant.nodes.start import graph_connected, parse_start_topics
@@ -214,11 +213,8 @@ class PlantSimNode(Node):
         self.watchdog_trips = 0
         self.n_voltage_pubs = 0        # publishers of /sip/voltage; more than one: 0 V held
 
-        self.pub_state = self.create_publisher(JointState, "/sip/joint_states", CONTROL_QOS)
-        self.pub_applied = self.create_publisher(Float64, "/sip/applied_voltage", CONTROL_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
-        self.create_subscription(Float64, "/sip/voltage", self.on_voltage, CONTROL_QOS)
-        self.create_subscription(Float64, "/sip/disturbance", self.on_disturbance, CONTROL_QOS)
+        pubs = plant_topics(self, self.on_voltage, self.on_disturbance)
+        self.pub_state, self.pub_applied, self.pub_diag = pubs.state, pubs.applied, pubs.diag
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
         if self.mode == "lockstep":

@@ -1,0 +1,57 @@
+"""The plant's topics: what a plant node publishes and subscribes, simulated or bridged.
+
+One function for both plant nodes, so that the controllers cannot tell
+which plant they drive (``DESIGN.md``): ``/sip/joint_states``,
+``/sip/applied_voltage`` and ``/diagnostics`` out, ``/sip/voltage`` and
+``/sip/disturbance`` in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from msg_adapters.qos import CONTROL_QOS, DIAGNOSTICS_QOS
+
+__all__ = ["PlantPublishers", "plant_topics"]
+
+
+@dataclass(frozen=True)
+class PlantPublishers:
+    """The plant node's publishers."""
+
+    state: Any    #: ``/sip/joint_states`` (sensor_msgs/JointState)
+    applied: Any  #: ``/sip/applied_voltage`` (std_msgs/Float64, V)
+    diag: Any     #: ``/diagnostics`` (diagnostic_msgs/DiagnosticArray)
+
+
+def plant_topics(node: Node, on_voltage: Callable[[Float64], None],
+                 on_disturbance: Callable[[Float64], None]) -> PlantPublishers:
+    """Create the plant's publishers and its two subscriptions on ``node``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    on_voltage : callable
+        Called with each ``/sip/voltage`` message (the motor command, V).
+    on_disturbance : callable
+        Called with each ``/sip/disturbance`` message (a pulse).
+
+    Returns
+    -------
+    PlantPublishers
+    """
+    pubs = PlantPublishers(
+        state=node.create_publisher(JointState, "/sip/joint_states", CONTROL_QOS),
+        applied=node.create_publisher(Float64, "/sip/applied_voltage", CONTROL_QOS),
+        diag=node.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS),
+    )
+    node.create_subscription(Float64, "/sip/voltage", on_voltage, CONTROL_QOS)
+    node.create_subscription(Float64, "/sip/disturbance", on_disturbance, CONTROL_QOS)
+    return pubs
