@@ -134,3 +134,49 @@ def test_launch_reports_a_broken_params_file(tmp_path):
     assert r.returncode != 0
     assert "Traceback" not in r.stderr
     assert Path(bad).name in r.stderr or "error" in r.stderr.lower()
+
+
+HUNG = ("import faulthandler, signal, time\n"
+        "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+        "faulthandler.register(signal.SIGUSR1, all_threads=True)\n"
+        "def stuck():\n"
+        "    time.sleep(60)\n"
+        "print('up', flush=True)\n"
+        "stuck()\n")
+
+
+def test_stop_dumps_the_stacks_of_a_node_that_ignores_sigint_and_sigterm(tmp_path, capsys):
+    g = L.Graph({"stuck": [sys.executable, "-c", HUNG]}, str(tmp_path))
+    log = tmp_path / "stuck.log"
+    end = time.monotonic() + 10
+    while "up" not in log.read_text() and time.monotonic() < end:
+        time.sleep(0.05)
+    exits = g.stop(timeout=0.3)
+    assert exits == {"stuck": -signal.SIGKILL}
+    text = log.read_text()
+    assert "in stuck" in text and "Current thread" in text, text  # where it was stuck, before SIGKILL
+    assert "did not stop on SIGINT and SIGTERM" in capsys.readouterr().err
+
+
+@pytest.mark.ros
+def test_a_node_prints_its_stacks_on_sigusr1_and_runs_on(ros_env, tmp_path):
+    log = open(tmp_path / "swingup.log", "w")
+    p = subprocess.Popen([sys.executable, "-m", "sip_control.nodes.swingup", "--ros-args", "-p",
+                          "min_subscribers:=0"], cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)},
+                         stdout=log, stderr=subprocess.STDOUT)
+    try:
+        end = time.monotonic() + 30
+        while "ready" not in (tmp_path / "swingup.log").read_text() and time.monotonic() < end:
+            time.sleep(0.1)
+        p.send_signal(signal.SIGUSR1)
+        time.sleep(0.5)
+        assert p.poll() is None  # still running
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=10) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+        log.close()
+    text = (tmp_path / "swingup.log").read_text()
+    assert "spin_node" in text and "Current thread" in text, text

@@ -16,6 +16,7 @@ On a ROS 2 install ``launch/sip.launch.py`` starts the same graph.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import json
 import math
@@ -261,6 +262,8 @@ class Graph:
                 alive = [n for n in group if self.procs[n].poll() is None]
                 if not alive:
                     break
+                if sig == signal.SIGKILL:
+                    self._dump_stacks(alive)
                 for n in alive:
                     try:
                         self.procs[n].send_signal(sig)
@@ -272,6 +275,15 @@ class Graph:
         for fh in self._logs:
             fh.close()
         return {n: p.wait() for n, p in self.procs.items()}
+
+    def _dump_stacks(self, names: list[str]) -> None:
+        """Before SIGKILL: SIGUSR1 makes each hung node print its threads' stacks to its log."""
+        print(f"sip launch: {', '.join(names)} did not stop on SIGINT and SIGTERM; "
+              "the stacks of its threads go to its log, then SIGKILL", file=sys.stderr)
+        for n in names:
+            with contextlib.suppress(ProcessLookupError):
+                self.procs[n].send_signal(signal.SIGUSR1)
+        time.sleep(0.5)
 
 
 def run_graph(o: GraphOptions, wall_limit: float | None = None) -> tuple[int, dict[str, int], dict | None]:

@@ -16,10 +16,20 @@ The events executor is driven by ``spin_once`` in a loop: its ``spin()`` in
 this rclpy release (7.1.6) busy-waits without running a callback. Nor does
 it call subscription callbacks that take the message info (``SystemError:
 null argument to internal routine``), so no node here uses them.
+
+Stopping
+--------
+SIGINT or SIGTERM ends the loop (the events executor takes both signals
+over with its own handlers and shuts the context down; with the Python
+executor a flag set by this module's handlers does). A node that does not
+exit after them is stuck somewhere: SIGUSR1 makes it print the Python stack
+of each of its threads to its log (``faulthandler``), which ``sip launch``
+sends before it resorts to SIGKILL.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import sys
@@ -92,6 +102,7 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None, execut
     stop: list[int] = []
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # where a hung node is stuck
     node = ex = None
     status = 0
     try:
