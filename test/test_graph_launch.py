@@ -99,7 +99,8 @@ def test_graph_kills_what_ignores_sigint(tmp_path):
                                "signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(60)"]})
     time.sleep(0.5)
     t0 = time.monotonic()
-    assert g.stop(timeout=0.5)["plant_sim"] == -signal.SIGKILL
+    # SIGUSR1 before SIGKILL (for a node's stacks): a process without a handler for it dies of that
+    assert g.stop(timeout=0.5)["plant_sim"] in (-signal.SIGKILL, -signal.SIGUSR1)
     assert time.monotonic() - t0 < 5.0
 
 

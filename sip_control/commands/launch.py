@@ -248,7 +248,10 @@ class Graph:
         return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
 
     def stop(self, timeout: float = 5.0) -> dict[str, int]:
-        """Stop every node (recorder last): SIGINT, then SIGTERM, then SIGKILL.
+        """Stop every node (recorder last): SIGINT, then SIGTERM, then SIGUSR1 and SIGKILL.
+
+        SIGUSR1 makes a hung node print its threads' stacks to its log
+        (:mod:`sip_plant.nodes.spin`); a process without a handler for it dies of it.
 
         Returns
         -------
