@@ -129,3 +129,24 @@ def test_lockstep_waits_for_each_answer_then_holds_on_timeout(ros_env):
     finally:
         probe.close()
         _stop(proc)
+
+
+def test_stall_report_prints_where_the_loop_stood_still(ros_env, tmp_path):
+    """``stall_report`` shorter than a period (1 ms at 500 Hz): every wait for the next tick is a 'stall'."""
+    log = open(tmp_path / "plant.log", "w")
+    argv = [sys.executable, "-m", "sip_plant.nodes.plant_sim", "--ros-args", "--params-file",
+            str(REPO / "config" / "sip.yaml"), "-p", "start_subscribers:=1", "-p", "stall_report:=0.001"]
+    proc = subprocess.Popen(argv, cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)}, stdout=log,
+                            stderr=subprocess.STDOUT)
+    probe = Probe()
+    try:
+        assert probe.wait(lambda: len(probe.states) > 50, 60.0)
+    finally:
+        probe.close()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+        log.close()
+    text = (tmp_path / "plant.log").read_text()
+    assert "Timeout (0:00:00.001000)!" in text and "in spin_node" in text, text[-2000:]
+    assert "Traceback" not in text

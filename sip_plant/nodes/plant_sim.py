@@ -27,7 +27,10 @@ received on ``/sip/disturbance``; deterministic in lockstep), ``sensing``
 hardware bridge does, instead of the true state; ``sensing_cutoff`` Hz,
 ``sensing_noise`` counts; see :mod:`sip_plant.sensing`), ``coulomb`` (N of
 dry friction on the cart, which the controllers' model lacks),
-``command_timeout`` (wall s, real time; 0 = off; see Watchdog).
+``command_timeout`` (wall s, real time; 0 = off; see Watchdog),
+``stall_report`` (wall s, real time; 0 = off: when the next tick of the loop
+does not start within this time, the Python stack of the plant's threads is
+printed to its log, to see where it stood still; costs about 30 us a tick).
 
 Watchdog
 --------
@@ -86,6 +89,7 @@ added to alphadot (rad/s), the effect of an impulsive torque on the pendulum
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import math
 import sys
@@ -168,6 +172,9 @@ class PlantSimNode(Node):
         self.cmd_timeout = self.declare_parameter("command_timeout", 0.2, d(
             description="real time: hold 0 V when no command came for this long (wall s), 0 = off",
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)])).value
+        self.stall_report = self.declare_parameter("stall_report", 0.0, d(
+            description="real time: print the plant's stacks when no tick started for this long (wall s), 0 = off",
+            read_only=True, floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)])).value
         self.add_on_set_parameters_callback(self.on_set)
         if self.mode not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {self.mode!r}")
@@ -306,6 +313,8 @@ class PlantSimNode(Node):
         A late tick (the process was not scheduled in time) integrates the
         missed periods too, with the held command; they count as stale steps.
         """
+        if self.stall_report > 0:
+            faulthandler.dump_traceback_later(self.stall_report)  # re-armed each tick
         if self.done:
             return
         if self.K is not None and self.k >= self.K:
@@ -411,6 +420,7 @@ class PlantSimNode(Node):
 
     def close(self) -> None:
         """Write the loop figures (log and ``stats_file``)."""
+        faulthandler.cancel_dump_traceback_later()
         s = self.summary()
         # the context may already be shut down (signal): print rather than log to /rosout
         print(f"plant_sim: {format_summary(s)}", file=sys.stderr, flush=True)
