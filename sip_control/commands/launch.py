@@ -44,10 +44,9 @@ OPTIONAL = ("swingup", "recorder")
 #: The nodes of the control loop: those that ``--rt-priority`` schedules ahead of other work.
 LOOP = ("plant_sim", "plant_bridge", "stabilizer", "swingup", "supervisor")
 #: Defaults of the environment when absent: traffic stays on this machine, on its own domain.
-#: Set them to open the graph to a lab network (docs/faults.md). Fast DDS on UDP only, not its
-#: shared-memory transport: with that, a node killed with SIGKILL left its peers' publishers
-#: blocked for up to a second in the transport's health check of the dead port (the plant's
-#: loop stalled 1.0 s after the supervisor was killed; docs/nodes.md, "Network").
+#: Set them to open the graph to a lab network (docs/faults.md). Fast DDS on UDP loopback only,
+#: not its shared-memory transport, whose ports every node killed with SIGKILL leaves behind in
+#: /dev/shm for its peers to health-check (docs/nodes.md, "Network"; as fast here).
 ENV_DEFAULTS = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "42",
                 "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
 
