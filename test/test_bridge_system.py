@@ -228,6 +228,8 @@ def test_swings_up_through_the_bridge_and_the_bag_analyses_like_a_simulated_run(
                          capture_output=True, text=True, timeout=120)
     assert rep.returncode == 0, rep.stderr
     assert "caught after" in rep.stdout and "faults: none" in rep.stdout, rep.stdout
+    # the end of the bridge's run: "finished" on /diagnostics, the supervisor idle (not a stale-state fault)
+    assert "the plant finished its run: idle" in (tmp_path / "logs" / "supervisor.log").read_text(), logs
     modes = [m for m in rep.stdout.splitlines() if m.startswith("modes:")][0]
     assert "swing_up at" in modes and "balance at" in modes, modes
     # the true angle (the emulator's record): upright and held over the last 3 s

@@ -36,9 +36,10 @@ If the controller(s) awaited do not answer a state within
 ``controller_timeout`` (wall seconds), the supervisor faults and answers
 0 V (in ``fault`` it answers at once). A timer (wall clock, 100 Hz) also checks for a stale state
 (``state_timeout``, on the node's clock, so never in lockstep while the
-plant waits). When the simulated plant reports on ``/diagnostics`` that its
-run is over (status ``sip/plant_sim``, message ``finished``), the supervisor
-goes to ``idle`` instead of faulting on the silence that follows.
+plant waits). When the plant reports on ``/diagnostics`` that its run is
+over (status ``sip/plant_sim`` or ``sip/plant_bridge``, message
+``finished``), the supervisor goes to ``idle`` instead of faulting on the
+silence that follows.
 
 Bad states and a second commander
 ---------------------------------
@@ -86,7 +87,7 @@ __all__ = ["SupervisorNode", "main"]
 
 CONTROLLERS = ("swingup", "stabilizer")
 #: The plant's diagnostic status, and its message at the end of a run of set duration.
-PLANT_STATUS = "sip/plant_sim"
+PLANT_STATUSES = ("sip/plant_sim", "sip/plant_bridge")
 PLANT_FINISHED = "finished"
 
 _DESCRIPTIONS = {
@@ -188,7 +189,7 @@ class SupervisorNode(Node):
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         """The simulated plant reports the end of its run: stop (idle) rather than fault on silence."""
         for s in msg.status:
-            if s.name == PLANT_STATUS and s.message == PLANT_FINISHED and self.sup.mode != FAULT:
+            if s.name in PLANT_STATUSES and s.message == PLANT_FINISHED and self.sup.mode != FAULT:
                 ok, text = self.sup.stop()
                 if ok and text == "stopped":
                     self.get_logger().info("the plant finished its run: idle")
