@@ -86,7 +86,7 @@ from sip_plant.nodes.spin import spin_node
 __all__ = ["SupervisorNode", "main"]
 
 CONTROLLERS = ("swingup", "stabilizer")
-#: The plant's diagnostic status, and its message at the end of a run of set duration.
+#: The plants' diagnostic statuses (simulated, bridge), and their message at the end of a run of set duration.
 PLANT_STATUSES = ("sip/plant_sim", "sip/plant_bridge")
 PLANT_FINISHED = "finished"
 
@@ -187,7 +187,7 @@ class SupervisorNode(Node):
         self.try_answer()
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
-        """The simulated plant reports the end of its run: stop (idle) rather than fault on silence."""
+        """The plant (simulated or bridge) reports the end of its run: stop (idle) rather than fault on silence."""
         for s in msg.status:
             if s.name in PLANT_STATUSES and s.message == PLANT_FINISHED and self.sup.mode != FAULT:
                 ok, text = self.sup.stop()

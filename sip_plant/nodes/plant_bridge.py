@@ -102,7 +102,7 @@ class PlantBridgeNode(Node):
         self.start_topics = parse_start_topics(param("start_topics", [""], '"topic=N": wait for N subscribers of each'))
         self.start_settle = param("start_settle", 0.5, "wall seconds to wait after they are matched")
         self.finished = False  # the node's run is over: spin_node returns
-        self.done = math.inf   # monotonic time the run's duration ended (inf: running)
+        self.t_done = math.inf  # monotonic time the run's duration ended (inf: running)
         self.started = self.start_subs == 0 and not self.start_topics
         if self.started:
             self._t_start = time.monotonic()
@@ -192,7 +192,7 @@ class PlantBridgeNode(Node):
                 continue
             with self.lock:
                 samples = self.link.receive(data, time.monotonic())
-            if not self.started or self.done < math.inf:
+            if not self.started or self.t_done < math.inf:
                 continue
             try:
                 for sample in samples:
@@ -253,13 +253,13 @@ class PlantBridgeNode(Node):
         self.count_voltage_publishers()
         if not self.started:
             self.wait_for_graph()
-        elif self.done < math.inf:
+        elif self.t_done < math.inf:
             # as plant_sim: no more states, "finished" on /diagnostics (the supervisor goes to idle
             # instead of faulting on the silence), and a moment for the last messages to go out
-            self.finished = time.monotonic() - self.done >= 0.5  # spin_node stops spinning
+            self.finished = time.monotonic() - self.t_done >= 0.5  # spin_node stops spinning
             return
         elif self.duration > 0 and time.monotonic() - self._t_start >= self.duration:
-            self.done = time.monotonic()
+            self.t_done = time.monotonic()
             self.get_logger().info(f"run finished after {self.duration:g} s")
             self.publish_diagnostics()
             return
@@ -286,7 +286,7 @@ class PlantBridgeNode(Node):
             level, text = "error", f"{self.n_voltage_pubs} publishers on /sip/voltage: motor off"
         elif not self.started and level != "error":
             level, text = "warn", "waiting for the graph before publishing states"
-        elif self.done < math.inf:
+        elif self.t_done < math.inf:
             level, text = "ok", "finished"
         values.update(port=self.port_path, port_failures=self.port_failures, write_failures=self.write_failures,
                       bad_commands=self.bad_commands, published=self.published, disturbances_ignored=self.disturbances,
