@@ -175,6 +175,7 @@ def test_homing_brings_the_cart_back_from_beyond_the_soft_limit():
     assert abs(plant.X[0]) < s.config.home_tolerance
     assert 1.5 < peak_u <= s.config.home_voltage
     assert s.start()[0] and s.mode == SWING_UP
+    print(f"homing from 0.38 m, pendulum hanging: {t:.2f} s")
 
 
 @pytest.mark.parametrize("swing", [1.0, 2.0, 2.8, 3.1])
@@ -205,6 +206,7 @@ def test_homing_does_not_wait_for_a_swinging_pendulum(swing):
         far = max(far, abs(plant.X[0]))
     assert far < 0.1, far
     assert s.start()[0]
+    print(f"homing from -0.388 m, swing {swing} rad: {t:.2f} s; then within {100 * far:.1f} cm at 0 V")
 
 
 def test_homing_refusals_and_faults():
