@@ -27,7 +27,7 @@ from scipy.sparse import lil_matrix
 from sip_plant.integrate import rk4_step
 from sip_plant.params import ParameterError, PlantParams
 
-__all__ = ["CalibrationResult", "calibrate", "excitation_run", "FITTABLE"]
+__all__ = ["CalibrationResult", "calibrate", "calibrate_bag", "excitation_run", "FITTABLE"]
 
 FITTABLE = tuple(f.name for f in fields(PlantParams) if f.name != "g")
 
@@ -247,6 +247,52 @@ def calibrate(
         x_sim=sim[..., 0].ravel(),
         alpha_sim=sim[..., 1].ravel(),
     )
+
+
+def calibrate_bag(
+    path: str,
+    p0: PlantParams,
+    names: tuple[str, ...] = ("Beq", "Bp"),
+    segment: float = 1.0,
+    window: tuple[float, float] | None = None,
+) -> CalibrationResult:
+    """:func:`calibrate` on a recorded run: its states and the voltage the plant applied.
+
+    Parameters
+    ----------
+    path : str
+        The bag (see :func:`msg_adapters.bag.read_run`).
+    p0, names, segment
+        As :func:`calibrate`.
+    window : (float, float), optional
+        Only the samples with ``t0 <= t <= t1`` (s, the run's time).
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    msg_adapters.bag.BagError
+        The bag cannot be read.
+    ValueError
+        The bag has no ``/sip/applied_voltage`` (the input is unknown), or too
+        few samples to fit.
+    """
+    from msg_adapters.bag import read_run
+
+    run = read_run(path)
+    if len(run.applied) == 0:
+        raise ValueError("the bag has no /sip/applied_voltage: the input is unknown")
+    t, X = run.t, run.X
+    Vm = run.applied.hold(t)
+    # the fit integrates over the steps between the stamps: from the exact (integer ns) stamps, since the
+    # first state, not from float seconds since the epoch (about 0.2 us resolution, 1e-4 of a 2 ms step)
+    elapsed = run.elapsed()
+    if window is not None:
+        keep = (t >= window[0]) & (t <= window[1])
+        X, Vm, elapsed = X[keep], Vm[keep], elapsed[keep]
+    return calibrate(elapsed, X, Vm, p0, names=names, segment=segment)
 
 
 def excitation_run(

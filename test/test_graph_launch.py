@@ -326,3 +326,24 @@ def test_loop_nodes_under_sched_fifo_start_two_at_once():
                 p.kill()
                 p.wait()
     assert all(p.returncode == 0 and "built" in o for p, o in zip(procs, outs, strict=True)), outs
+
+
+def test_rt_priority_puts_the_recorder_one_below_the_loop():
+    """``--rt-priority N``: the loop's nodes at N, the recorder at N - 1 (it must keep up, or the reliable
+    writers repair its gaps in the loop's time), a viewer at normal scheduling."""
+    from sip_control.graph.process import Graph
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError:
+        pytest.skip("SCHED_FIFO not permitted here (needs root or CAP_SYS_NICE)")
+    sleeper = [sys.executable, "-c", "import time; time.sleep(30)"]
+    g = Graph({n: sleeper for n in ("plant_sim", "supervisor", "recorder", "foxglove_bridge")}, rt_priority=10)
+    try:
+        got = {n: (os.sched_getscheduler(p.pid), os.sched_getparam(p.pid).sched_priority)
+               for n, p in g.procs.items()}
+    finally:
+        g.stop(timeout=2.0)
+    assert got == {"plant_sim": (os.SCHED_FIFO, 10), "supervisor": (os.SCHED_FIFO, 10),
+                   "recorder": (os.SCHED_FIFO, 9), "foxglove_bridge": (os.SCHED_OTHER, 0)}, got

@@ -210,7 +210,9 @@ def _priority(text: str) -> int:
 
 
 def add_rt_priority(parser: argparse.ArgumentParser) -> None:
-    """``--rt-priority N``: SCHED_FIFO for the loop's nodes (plant, controllers, supervisor), refused out of 0..99."""
+    """``--rt-priority N``: SCHED_FIFO for the loop's nodes (plant, controllers, supervisor) and the recorder one
+    below, refused out of 0..99."""
     parser.add_argument("--rt-priority", type=_priority, default=0, metavar="N",
                         help="run the loop's nodes (plant, controllers, supervisor) under SCHED_FIFO at priority "
-                             "N (1-99; needs root or CAP_SYS_NICE); 0 = normal scheduling (default)")
+                             "N and the recorder at N-1 (1-99; needs root, CAP_SYS_NICE or an rtprio limit: "
+                             "README); 0 = normal scheduling (default)")

@@ -55,8 +55,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from msg_adapters.bag import BagError, read_run, write_run_bag
-    from sip_control.calibrate import calibrate, excitation_run
+    from msg_adapters.bag import BagError, write_run_bag
+    from sip_control.calibrate import calibrate_bag, excitation_run
     from sip_plant.params import ParameterError, load_params
 
     try:
@@ -84,32 +84,19 @@ def run(args: argparse.Namespace) -> int:
     if not args.bag:
         print("sip calibrate: error: give a BAG (or --make-bag DIR)", file=sys.stderr)
         return 2
-    try:
-        run_ = read_run(args.bag)
-    except BagError as e:
-        print(f"sip calibrate: error: {e}", file=sys.stderr)
-        return 2
-    if len(run_.applied) == 0:
-        print("sip calibrate: error: the bag has no /sip/applied_voltage: the input is unknown", file=sys.stderr)
-        return 2
-    t, X = run_.t, run_.X
-    Vm = run_.applied.hold(t)
-    # the fit integrates over the steps between the stamps: from the exact (integer ns) stamps, since the
-    # first state, not from float seconds since the epoch (about 0.2 us resolution, 1e-4 of a 2 ms step)
-    elapsed = run_.elapsed()
+    window = None
     if args.window:
         try:
-            t0, t1 = (float(z) for z in args.window.split(":"))
+            window = tuple(float(z) for z in args.window.split(":"))
+            if len(window) != 2:
+                raise ValueError
         except ValueError:
             print(f"sip calibrate: error: --window must be T0:T1, got {args.window!r}", file=sys.stderr)
             return 2
-        keep = (t >= t0) & (t <= t1)
-        X, Vm, elapsed = X[keep], Vm[keep], elapsed[keep]
-    t = elapsed
     names = tuple(n.strip() for n in args.fit.split(",") if n.strip())
     try:
-        res = calibrate(t, X, Vm, p0, names=names, segment=args.segment)
-    except ValueError as e:
+        res = calibrate_bag(args.bag, p0, names=names, segment=args.segment, window=window)
+    except (BagError, ValueError) as e:
         print(f"sip calibrate: error: {e}", file=sys.stderr)
         return 2
     out = res.as_dict()

@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 from sip_control.commands._progress import Progress, add_quiet
-from sip_control.commands._units import quantity
+from sip_control.commands._units import add_rt_priority, quantity
 
 HELP = "fault-injection suite on the running node graph: one line per fault, time to safe state, pass/fail"
 
@@ -31,6 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"state_timeout, the plant's command_timeout (default {TIMEOUT})")
     parser.add_argument("--rate", type=quantity("frequency", gt=0, le=5000), default=Settings.rate,
                         help=f"the plant's sample rate (Hz, default {Settings.rate:g})")
+    add_rt_priority(parser)
     parser.add_argument("--workdir", help="keep logs and bags here, one directory per group that must not exist "
                                           "yet (default: a temporary directory)")
     add_quiet(parser)
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)
-    settings = Settings(timeout=args.timeout, rate=args.rate)
+    settings = Settings(timeout=args.timeout, rate=args.rate, rt_priority=args.rt_priority)
     workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="sip_faults_"))
     results = []
     with Progress(len(names), "fault groups", unit="groups", quiet=args.quiet) as bar:

@@ -7,7 +7,6 @@ import json
 import math
 import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -300,15 +299,20 @@ def _beyond_three(exps, results: dict, seed: dict, names: dict) -> str:
 
 def section_calibration(fig_dir: Path, work: Path, link: str = "figures") -> tuple[str, dict]:
     """sip calibrate on a simulated excitation bag with known parameters."""
+    from msg_adapters.bag import write_run_bag
+    from sip_control.calibrate import calibrate_bag, excitation_run
+    from sip_control.commands.calibrate import plot_residuals
+    from sip_plant.params import load_params
+
     bag = work / "calibration_bag"
     if bag.exists():
         shutil.rmtree(bag)
-    exe = [sys.executable, "-m", "sip_control.cli"]
-    subprocess.run([*exe, "calibrate", "--make-bag", str(bag), "--true", "Beq=6.1", "--true", "Bp=0.0021"],
-                   check=True, capture_output=True)
-    r = subprocess.run([*exe, "calibrate", str(bag), "--json", "--plot", str(fig_dir / "calibration.png")],
-                       check=True, capture_output=True, text=True)
-    res = json.loads(r.stdout)
+    p0 = load_params(None)
+    t, X, Vm = excitation_run(p0.replace(Beq=6.1, Bp=0.0021), duration=20.0, seed=0)
+    write_run_bag(str(bag), t, X, Vm, applied=Vm)
+    fit = calibrate_bag(str(bag), p0)
+    plot_residuals(fit, str(fig_dir / "calibration.png"))
+    res = fit.as_dict()
     lines = ["| parameter | config | true (simulated plant) | fit | std | error |", "|---|---|---|---|---|---|"]
     for name, true in (("Beq", 6.1), ("Bp", 0.0021)):
         d = res["parameters"][name]

@@ -94,9 +94,10 @@ def summary(results: list[Result], settings: Settings | None = None) -> str:
     if timed:
         worst = max(timed, key=lambda r: r.safe)
         met = "met" if worst.safe < GOAL else "NOT met"
+        sched = f"SCHED_FIFO {settings.rt_priority}" if settings.rt_priority else "normal scheduling"
         lines.append(f"worst time to safe state: {worst.safe * 1e3:.1f} ms ({worst.fault}) at "
-                     f"{settings.rate:g} Hz, timeouts {settings.timeout:g} s; goal {GOAL * 1e3:.0f} ms at 500 Hz: "
-                     f"{met}; load average {os.getloadavg()[0]:.1f}")
+                     f"{settings.rate:g} Hz, timeouts {settings.timeout:g} s, {sched}; "
+                     f"goal {GOAL * 1e3:.0f} ms at 500 Hz: {met}; load average {os.getloadavg()[0]:.1f}")
     return "\n".join(lines)
 
 

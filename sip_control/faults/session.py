@@ -51,13 +51,14 @@ class Session:
         Apply :func:`~sip_control.faults.settings.timeouts` (else the nodes' own).
     settings : Settings, optional
         The detection timeout of the nodes and the plant's sample rate (default: the defaults).
-    rt_priority : int
-        SCHED_FIFO priority of the loop's nodes (0: normal scheduling), as ``sip launch --rt-priority``.
+    rt_priority : int, optional
+        SCHED_FIFO priority of the loop's nodes (0: normal scheduling), as ``sip launch --rt-priority``
+        (default: the settings').
     """
 
     def __init__(self, workdir: Path, initial_state: list[float], params: dict[str, dict[str, Any]] | None = None,
                  record: bool = True, duration: float = 0.0, fast: bool = True,
-                 settings: Settings | None = None, rt_priority: int = 0) -> None:
+                 settings: Settings | None = None, rt_priority: int | None = None) -> None:
         from sip_control.graph.spec import GraphOptions, commands, ros_args
 
         self.settings = settings or Settings()
@@ -83,7 +84,8 @@ class Session:
         self.probe = Probe()
         from sip_control.graph.process import Graph
 
-        self.graph = Graph(self.argvs, str(self.dir / "logs"), rt_priority=rt_priority)
+        self.rt_priority = self.settings.rt_priority if rt_priority is None else rt_priority
+        self.graph = Graph(self.argvs, str(self.dir / "logs"), rt_priority=self.rt_priority)
 
     @property
     def pids(self) -> dict[str, int]:
@@ -115,6 +117,7 @@ class Session:
 
     def restart(self, name: str) -> None:
         """Start a node again with the same command line (its log is appended to)."""
+        from sip_control.graph.process import priority_fn
         from sip_control.graph.spec import graph_env
 
         k = self.restarted.get(name, 0) + 1
@@ -122,7 +125,8 @@ class Session:
         log = open(self.dir / "logs" / f"{name}.restart{k}.log", "w")
         self.graph._logs.append(log)
         self.graph.procs[name] = subprocess.Popen(self.argvs[name], stdout=log, stderr=subprocess.STDOUT,
-                                                  start_new_session=True, env=graph_env())
+                                                  start_new_session=True, env=graph_env(),
+                                                  preexec_fn=priority_fn(name, self.rt_priority))
 
     def ensure_running(self, timeout: float = 60.0) -> str:
         """Before an injection: if a spurious fault (a loaded machine) stopped the loop, reset and start.

@@ -61,10 +61,13 @@ class Settings:
         The nodes' detection timeout (s), see :func:`timeouts`.
     rate : float
         The plant's sample rate (Hz); by default the graph's.
+    rt_priority : int
+        SCHED_FIFO priority of the loop's nodes (0: normal scheduling), as ``sip launch --rt-priority``.
     """
 
     timeout: float = TIMEOUT
     rate: float = GraphOptions.rate
+    rt_priority: int = 0
 
     @property
     def period(self) -> float:

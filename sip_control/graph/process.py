@@ -20,7 +20,7 @@ from pathlib import Path
 
 from sip_control.graph.spec import LOOP, GraphOptions, commands, graph_env
 
-__all__ = ["Graph", "run_graph"]
+__all__ = ["Graph", "priority_fn", "run_graph"]
 
 
 def _fifo(priority: int):
@@ -31,6 +31,21 @@ def _fifo(priority: int):
         except OSError:
             pass  # not permitted: normal scheduling; the parent reports it
     return apply
+
+
+def _priority(name: str, rt_priority: int) -> int:
+    """SCHED_FIFO priority of node ``name`` (0: normal scheduling) when the loop runs at ``rt_priority``."""
+    if not rt_priority:
+        return 0
+    if name in LOOP:
+        return rt_priority
+    return max(1, rt_priority - 1) if name == "recorder" else 0
+
+
+def priority_fn(name: str, rt_priority: int):
+    """The ``preexec_fn`` that starts node ``name`` at its priority (None: normal scheduling)."""
+    rt = _priority(name, rt_priority)
+    return _fifo(rt) if rt else None
 
 
 #: Characters of a hung node's stack dump echoed to stderr before its SIGKILL.
@@ -52,7 +67,9 @@ class Graph:
         0: normal scheduling. 1..99: the nodes of :data:`LOOP` run under
         SCHED_FIFO at this priority (real-time scheduling, ahead of every
         normal process; needs CAP_SYS_NICE or root, else a warning and
-        normal scheduling). The recorder never does.
+        normal scheduling), and the recorder one below it (ahead of normal
+        processes, so that it keeps up and the writers never repair its
+        gaps, but never ahead of the loop).
     """
 
     def __init__(self, argvs: dict[str, list[str]], log_dir: str | None = None, rt_priority: int = 0,
@@ -69,11 +86,10 @@ class Graph:
                 out = open(Path(log_dir) / f"{name}.log", "w")
                 self._logs.append(out)
                 self._log_paths[name] = Path(log_dir) / f"{name}.log"
-            rt = rt_priority if name in LOOP else 0
             self.procs[name] = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT if out else None,
                                                 start_new_session=True, env=graph_env(clock),
-                                                preexec_fn=_fifo(rt) if rt else None)
-            if rt and os.sched_getscheduler(self.procs[name].pid) != os.SCHED_FIFO:
+                                                preexec_fn=priority_fn(name, rt_priority))
+            if _priority(name, rt_priority) and os.sched_getscheduler(self.procs[name].pid) != os.SCHED_FIFO:
                 print(f"sip launch: {name}: SCHED_FIFO not permitted, normal scheduling", file=sys.stderr)
 
     def exited(self) -> dict[str, int]:
