@@ -8,9 +8,15 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["METHODS", "STABILIZER_DEFAULT", "Q_DEFAULT", "R_DEFAULT", "Q2_DEFAULT", "SOFT_LIMIT",
-           "INITIAL_STATE_BOUNDS"]
+from sip_plant.envelope import TIMEOUT
 
+__all__ = ["TIMEOUT", "RT_PRIORITY", "METHODS", "STABILIZER_DEFAULT", "Q_DEFAULT", "R_DEFAULT", "Q2_DEFAULT",
+           "SOFT_LIMIT", "INITIAL_STATE_BOUNDS"]
+
+#: SCHED_FIFO priority, in real time, of the loop's nodes (plant, controllers, supervisor; the recorder one
+#: below) by default, where the user may have it (root, CAP_SYS_NICE or an rtprio limit: README, "Real-time
+#: priority"); else normal scheduling, said in one line. The shipped :data:`TIMEOUT` needs it on a loaded host.
+RT_PRIORITY = 10
 #: The stabilizing laws: Chapter 3's five and the optimal third-order law ``albrekht`` (see
 #: :mod:`sip_control.stabilizers`).
 METHODS = ("lqr", "power_series", "power_series_state_q", "power_series_state_b", "sdre", "albrekht")

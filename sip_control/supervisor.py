@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from sip_control.defaults import SOFT_LIMIT
+from sip_control.defaults import SOFT_LIMIT, TIMEOUT
 from sip_plant.model import wrap_angle
 
 __all__ = ["IDLE", "SWING_UP", "BALANCE", "HOMING", "FAULT", "MODES", "CATCH_RULES", "SupervisorConfig",
@@ -127,7 +127,7 @@ class SupervisorConfig:
 
     voltage_limit: float = 10.0
     soft_limit: float = SOFT_LIMIT
-    state_timeout: float = 0.2
+    state_timeout: float = TIMEOUT
     catch_angle: float = 0.3
     catch_rate: float = 3.0
     release_angle: float = 0.6

@@ -43,7 +43,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Envelope", "EnvelopeCounts"]
+__all__ = ["Envelope", "EnvelopeCounts", "TIMEOUT"]
+
+#: The shipped detection timeout of silence (s): the plant's ``command_timeout`` (its watchdog) and the
+#: supervisor's ``controller_timeout`` and ``state_timeout``. 30 ms, so that a silent node brings 0 V and a
+#: latched fault within 50 ms at 500 Hz (the timeout, up to a timer period, the answer); it holds on a host
+#: that gives the loop its processor time (SCHED_FIFO, ``--rt-priority``: ``docs/faults.md``).
+TIMEOUT = 0.03
 
 
 @dataclass

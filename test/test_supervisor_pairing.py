@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -182,6 +183,8 @@ def test_an_answer_after_the_deadline_is_not_published(harness):
     """Real time, ``answer_deadline`` set: an answer at hand later than that after its state is not sent."""
     h = harness
     h.node.answer_deadline = 0.02
+    # the states below are 50 ms old: past the deadline, not yet past the state timeout (not dropped as late)
+    h.node.cfg.current = h.node.sup.config = replace(h.node.cfg.current, state_timeout=0.2)
     t = time.time()
     for k in range(1, 3):
         h.sample(X(k), stamp=t - 0.05 + 0.002 * k)   # about 50 ms old on arrival

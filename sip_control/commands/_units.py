@@ -25,7 +25,7 @@ import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from sip_control.defaults import INITIAL_STATE_BOUNDS
+from sip_control.defaults import INITIAL_STATE_BOUNDS, RT_PRIORITY
 
 __all__ = [
     "KINDS", "STATE_KINDS", "NEGATIVE_VALUE", "accept_negative_quantities", "UnitError", "parse_quantity",
@@ -212,7 +212,7 @@ def _priority(text: str) -> int:
 def add_rt_priority(parser: argparse.ArgumentParser) -> None:
     """``--rt-priority N``: SCHED_FIFO for the loop's nodes (plant, controllers, supervisor) and the recorder one
     below, refused out of 0..99."""
-    parser.add_argument("--rt-priority", type=_priority, default=0, metavar="N",
+    parser.add_argument("--rt-priority", type=_priority, default=RT_PRIORITY, metavar="N",
                         help="run the loop's nodes (plant, controllers, supervisor) under SCHED_FIFO at priority "
                              "N and the recorder at N-1 (1-99; needs root, CAP_SYS_NICE or an rtprio limit: "
-                             "README); 0 = normal scheduling (default)")
+                             f"README); 0 = normal scheduling (default {RT_PRIORITY}, in real time)")

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from sip_control.faults.probe import Probe
-from sip_control.faults.settings import Settings, timeouts
+from sip_control.faults.settings import TIMEOUT, Settings, timeouts
 from sip_control.supervisor import FAULT, RUNNING
 
 __all__ = ["Session", "clean_exits", "tracebacks"]
@@ -66,7 +66,8 @@ class Session:
         self.dir.mkdir(parents=True, exist_ok=True)
         self.bag = self.dir / "bag"
         self.stats = self.dir / "stats.json"
-        extra = timeouts(self.settings.timeout) if fast else {}
+        # the shipped timeouts are the nodes' own: not passed, so that the run is of the shipped configuration
+        extra = timeouts(self.settings.timeout) if fast and self.settings.timeout != TIMEOUT else {}
         for n, v in (params or {}).items():
             extra.setdefault(n, {}).update(v)
         o = GraphOptions(clock="realtime", rate=self.settings.rate, duration=duration,

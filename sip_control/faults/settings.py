@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sip_control.defaults import TIMEOUT
 from sip_control.graph.spec import NODES, GraphOptions
 
 __all__ = ["BOUND", "LOSS_BOUND", "GOAL", "TIMEOUT", "GRAPH_NODES", "MARGIN", "RECOVERY_HOLD", "timeouts", "Settings",
@@ -23,11 +24,6 @@ RECOVERY_HOLD = 1.0
 LOSS_BOUND = 0.002
 #: The goal for the worst time to a safe state (s), at 500 Hz in real time.
 GOAL = 0.050
-#: The detection timeout of a silent node (wall s) used by default: the supervisor's
-#: ``controller_timeout`` and ``state_timeout`` and the plant's ``command_timeout``.
-#: 0.03 s is what the 50 ms goal needs; on a heavily loaded machine (load 5 and more on
-#: 2 cores) states can be that late and the supervisor faults by itself (the tests use more).
-TIMEOUT = 0.03
 #: The nodes of the graph the suite starts (with the simulated plant): those of
 #: :data:`sip_control.graph.spec.NODES` but the bridge to the hardware and the Foxglove server
 #: (a viewer, started only with ``--foxglove``).
@@ -67,7 +63,7 @@ class Settings:
 
     timeout: float = TIMEOUT
     rate: float = GraphOptions.rate
-    rt_priority: int = 0
+    rt_priority: int = GraphOptions.rt_priority
 
     @property
     def period(self) -> float:

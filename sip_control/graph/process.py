@@ -64,7 +64,7 @@ class Graph:
     clock : str
         ``realtime`` or ``lockstep`` (see :func:`graph_env`).
     rt_priority : int
-        0: normal scheduling. 1..99: the nodes of :data:`LOOP` run under
+        0: normal scheduling. 1..99: in real time, the nodes of :data:`LOOP` run under
         SCHED_FIFO at this priority (real-time scheduling, ahead of every
         normal process; needs CAP_SYS_NICE or root, else a warning and
         normal scheduling), and the recorder one below it (ahead of normal
@@ -76,7 +76,10 @@ class Graph:
                  clock: str = "realtime") -> None:
         if not 0 <= rt_priority <= 99:
             raise ValueError(f"rt_priority must be 0 (off) or 1..99, got {rt_priority}")
+        if clock != "realtime":  # lockstep: nothing to keep up with, and its nodes compute flat out
+            rt_priority = 0
         self.procs: dict[str, subprocess.Popen] = {}
+        refused = []
         self._logs = []
         self._log_paths: dict[str, Path] = {}
         for name, argv in argvs.items():
@@ -90,7 +93,11 @@ class Graph:
                                                 start_new_session=True, env=graph_env(clock),
                                                 preexec_fn=priority_fn(name, rt_priority))
             if _priority(name, rt_priority) and os.sched_getscheduler(self.procs[name].pid) != os.SCHED_FIFO:
-                print(f"sip launch: {name}: SCHED_FIFO not permitted, normal scheduling", file=sys.stderr)
+                refused.append(name)
+        if refused:
+            print(f"sip: SCHED_FIFO not permitted here: {', '.join(refused)} at normal scheduling; the 30 ms "
+                  "timeouts may then fault on a loaded host (README, \"Real-time priority\"; --rt-priority 0 "
+                  "chooses normal scheduling)", file=sys.stderr)
 
     def exited(self) -> dict[str, int]:
         """The nodes that have exited, with their status."""

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from msg_adapters.network import ENV_DEFAULTS, apply_env_defaults
+from sip_control.defaults import RT_PRIORITY
 from sip_plant.nodes import NODE_ENV, apply_node_env
 
 __all__ = [
@@ -77,7 +78,7 @@ class GraphOptions:
     log_dir: str | None = None
     plant: str = "sim"
     port: str | None = None
-    rt_priority: int = 0
+    rt_priority: int = RT_PRIORITY
     foxglove: bool = False
     foxglove_port: int = 8765
     extra: dict[str, list[str]] = field(default_factory=dict)
@@ -245,8 +246,9 @@ def graph_spec(o: GraphOptions) -> dict[str, NodeSpec]:
         if n == "stabilizer" and o.method:
             p["method"] = o.method
         if n == "supervisor":
-            p.update(autostart=o.autostart, swing_up="swingup" in nodes,
-                     controller_timeout=10.0 if lockstep else 0.5, require_recorder="recorder" in nodes)
+            p.update(autostart=o.autostart, swing_up="swingup" in nodes, require_recorder="recorder" in nodes)
+            if lockstep:  # answers take as long as the controllers' wall time; real time: the node's own
+                p["controller_timeout"] = 10.0
         if n == "foxglove_bridge":
             p["port"] = o.foxglove_port
         if n == "recorder":

@@ -25,9 +25,8 @@ stabilizer's; ``idle``, ``homing``, ``fault``: none). In real time a newer
 state gives up an older one still waiting (``skipped``), a counted state
 older than ``state_timeout`` is dropped (``late``), an answer at hand later
 than ``answer_deadline`` (> 0) after its state's stamp is not sent
-(``expired``); in lockstep every state is answered, in order. Where the
-counts can part, and why the rule is so: :mod:`sip_control.state_gate` and
-docs/nodes.md, "Pairing".
+(``expired``); in lockstep every state is answered, in order. Where the counts
+can part, and why: :mod:`sip_control.state_gate` and docs/nodes.md, "Pairing".
 
 If the controller(s) awaited do not answer a state within
 ``controller_timeout`` (wall seconds), the supervisor faults and answers 0 V
@@ -96,6 +95,7 @@ from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
 from msg_adapters.ros.runtime import spin_node
 from msg_adapters.scalar import float_to_msg, mode_to_msg
 from sip_control.catch import node_catch_region
+from sip_control.defaults import TIMEOUT
 from sip_control.nodes.controller import decode_counted, subscribe_when_matched
 from sip_control.nodes.tunable import LiveNumber, Tunable
 from sip_control.state_gate import ACCEPTED, Pairing, counting_gate
@@ -130,7 +130,7 @@ class SupervisorNode(Node):
         defaults = SupervisorConfig(voltage_limit=limits.voltage, soft_limit=limits.track - 0.05, swing_up=False)
         for name, text in CONFIG_DESCRIPTIONS.items():
             self.declare_parameter(name, getattr(defaults, name), ParameterDescriptor(description=text))
-        self.controller_timeout = LiveNumber(self, "controller_timeout", 0.5, "fault when the active controller "
+        self.controller_timeout = LiveNumber(self, "controller_timeout", TIMEOUT, "fault when the active controller "
                                              "does not answer a state within this (wall s)", only_lower=True)
         self.answer_deadline = self.declare_parameter("answer_deadline", 0.0, ParameterDescriptor(
             description="real time: answer a state only within this after its stamp (s); 0: no deadline",

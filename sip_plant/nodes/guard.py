@@ -14,7 +14,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from sip_plant.envelope import Envelope
+from sip_plant.envelope import TIMEOUT, Envelope
 from sip_plant.params import EnvelopeParams, Limits, config_path, envelope_from_mapping, load_config
 from sip_plant.startgate import Endpoint, Graph, StartGate
 
@@ -43,7 +43,7 @@ def declare_safety(node: Node, limits: Limits, start_subscribers: int, start_top
     """Declare the envelope's parameters (all read-only) and ``commander``, ``exclusive_states`` (set on the
     node as an attribute, for :class:`~sip_plant.nodes.plant_guard.CommanderWatch`), ``start_nodes``.
 
-    ``timeout``: None declares ``command_timeout`` (read-only, default 0.2 s,
+    ``timeout``: None declares ``command_timeout`` (read-only, default :data:`~sip_plant.envelope.TIMEOUT`,
     plant_sim's watchdog); a value is the watchdog time of a device that
     enforces it itself (plant_bridge: the board's ``watchdog_ms``), and no
     parameter is declared for it.
@@ -62,7 +62,7 @@ def declare_safety(node: Node, limits: Limits, start_subscribers: int, start_top
     env = _envelope_params(node)
     env.check_against(limits)
     if timeout is None:
-        timeout = node.declare_parameter("command_timeout", 0.2, d(
+        timeout = node.declare_parameter("command_timeout", TIMEOUT, d(
             description="watchdog: 0 V, latched, when no command came for this long (wall s); read-only",
             read_only=True, floating_point_range=[FloatingPointRange(from_value=0.001, to_value=60.0)])).value
     commander = node.declare_parameter("commander", "", d(

@@ -9,12 +9,11 @@ import pytest
 from sip_control.faults import GRAPH_NODES, Settings, format_result, run_groups, summary
 from sip_control.faults.bad_input import BAD_CHANGES
 
-#: The tests' plant rate (Hz) and detection timeout (s). The 30 ms of the goal (``sip faults``) makes a
-#: loaded machine fault for want of CPU time (a 36 ms gap between states at load 5), so the tests use more;
-#: the time to the safe state is asserted against this timeout (``Settings.safe_bound``).
+#: The tests' plant rate (Hz); the timeouts and the scheduling are the shipped ones (``Settings()``: the
+#: nodes' own 30 ms, the loop under SCHED_FIFO where permitted), and the time to the safe state is asserted
+#: against them (``Settings.safe_bound``).
 RATE = 500.0
-TIMEOUT = 0.25
-SETTINGS = Settings(timeout=TIMEOUT, rate=RATE)
+SETTINGS = Settings(rate=RATE)
 
 #: The scenarios of each group, in the order they run (each one pytest test).
 SCENARIOS = {
