@@ -136,9 +136,12 @@ def group_bad_input(workdir: Path, report: Callable[[Result], None], settings: S
             for _ in range(20):
                 p.rogue_command(v)
                 time.sleep(0.005)
-            # detected by the graph check (the plant's every 20 ms, the supervisor's every 10 ms)
+            # detected by the graph check (the plant's every 20 ms, the supervisor's every 10 ms); timed by the
+            # supervisor's clock (as the intrusion group): the probe's receive times of the plant's samples add
+            # the latency of a process at normal scheduling beside the real-time loop. What reached the motor is
+            # checked below, from the samples themselves.
             r = faulted(s, f"command: {label} from a 2nd publisher", "plant 0 V, fault", t0, "publishers",
-                        applied=True, timeout=0.020)
+                        timeout=0.020)
             seen2 = p.wait(lambda: p.value("sip/plant_sim", "voltage_publishers") >= 2, BOUND)
             d = p.value("sip/plant_sim", "dropped") - dropped0
             t1 = time.monotonic()
