@@ -173,12 +173,9 @@ def test_the_recommended_law_always_catches_at_10_percent(region):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="a counterexample found by a random seed in one suite run (issue 14's claim "
-                                       "does not hold): in its batch of 100 caught only at t = 36.79 s, beyond the "
-                                       "30 s asked; alone or in 2, never caught, in a batch of 10 caught at 36.79 s "
-                                       "again (presumably rounding that differs with the batch's size, grown "
-                                       "over 30 s of a swing-up that does not catch this plant))")
 def test_a_trial_that_catches_late(region):
+    """A counterexample a random seed once found: with ``approach.eta`` 0.6 and ``approach.band`` 0.5 this plant
+    was caught only at 36.79 s in its batch of 100 (never alone); with the gains of docs/swingup.md, within 30 s."""
     assert _trials(region, 2483930768, only=[43]) == []
 
 

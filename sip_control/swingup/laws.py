@@ -404,7 +404,8 @@ class ApproachSwingup(DampedSwingup):
     GAINS = dict(
         DampedSwingup.GAINS,
         E_ref=_Gain(0.02, "J", "energy the pendulum is brought to", -1.0, 1.0),
-        band=_Gain(0.5, "rad", "largest abs(alpha) of the catch approach", 0.0, math.pi / 2),
+        eta=_Gain(0.65, "-", "free fraction of the track in sg(X)", 0.0, 1.0),
+        band=_Gain(0.7, "rad", "largest abs(alpha) of the catch approach", 0.0, math.pi / 2),
         level=_Gain(60.0, "-", "largest X'PX of the catch approach"),
     )
 
