@@ -9,14 +9,16 @@ import pytest
 from sip_control.faults import GRAPH_NODES, Settings, format_result, run_groups, summary
 from sip_control.faults.bad_input import BAD_CHANGES
 
-#: The tests' plant rate (Hz) and detection timeout (s); the scheduling is the shipped one (the loop under
-#: SCHED_FIFO where permitted). With the shipped 30 ms (``sip faults``, docs/faults.md) a full run of the suite,
-#: whose own process is the probe, failed 2 of 42 scenarios here (a controller's answer later than 30 ms during
-#: a burst of parameter calls; 37 commands in flight where 23 are allowed), so the tests use more; the time to
-#: the safe state is asserted against this timeout (``Settings.safe_bound``).
+#: The tests' plant rate (Hz), detection timeout (s) and scheduling. With the shipped 30 ms (``sip faults``,
+#: docs/faults.md) a full run of the suite, whose own process is the probe, failed 2 of 42 scenarios here (a
+#: controller's answer later than 30 ms during a burst of parameter calls; 37 commands in flight where 23 are
+#: allowed), so the tests use more; the time to the safe state is asserted against this timeout
+#: (``Settings.safe_bound``). Normal scheduling: under the shipped SCHED_FIFO the probe (this process, at normal
+#: scheduling) received the plant's samples up to 0.3 s late, and the in-flight check, which compares the
+#: supervisor's clock with the probe's receive times, failed on that lag (161 and 70 where 23 are allowed).
 RATE = 500.0
 TIMEOUT = 0.25
-SETTINGS = Settings(timeout=TIMEOUT, rate=RATE)
+SETTINGS = Settings(timeout=TIMEOUT, rate=RATE, rt_priority=0)
 
 #: The scenarios of each group, in the order they run (each one pytest test).
 SCENARIOS = {
