@@ -18,6 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from sip_control.defaults import TIMEOUT
 from sip_control.graph.spec import LOOP, GraphOptions, commands, graph_env
 
 __all__ = ["Graph", "priority_fn", "run_graph"]
@@ -95,9 +96,9 @@ class Graph:
             if _priority(name, rt_priority) and os.sched_getscheduler(self.procs[name].pid) != os.SCHED_FIFO:
                 refused.append(name)
         if refused:
-            print(f"sip: SCHED_FIFO not permitted here: {', '.join(refused)} at normal scheduling; the 30 ms "
-                  "timeouts may then fault on a loaded host (README, \"Real-time priority\"; --rt-priority 0 "
-                  "chooses normal scheduling)", file=sys.stderr)
+            print(f"sip: SCHED_FIFO not permitted here: {', '.join(refused)} at normal scheduling; the "
+                  f"{TIMEOUT * 1e3:g} ms timeouts may then fault on a loaded host (README, \"Real-time priority\"; "
+                  "--rt-priority 0 chooses normal scheduling)", file=sys.stderr)
 
     def exited(self) -> dict[str, int]:
         """The nodes that have exited, with their status."""
