@@ -21,6 +21,7 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from msg_adapters.answer import state_tag, tag_answer
 from msg_adapters.joint_state import state_to_msg
 from sip_control.state_gate import ACCEPTED, counting_gate
 
@@ -54,8 +55,11 @@ class Harness:
     def state(self, X, stamp: float | None = None) -> None:
         self.node.on_state(state_to_msg(np.asarray(X, float), time.time() if stamp is None else stamp))
 
-    def answer(self, name: str, value: float) -> None:
-        self.node.on_voltage(name, Float64(data=float(value)))
+    def answer(self, name: str, value: float, stamp: float, tagged: bool = True) -> None:
+        """A controller's answer to the state stamped ``stamp``, tagged as ControllerNode tags it
+        (``tagged`` False: tagged with another state, as any other publisher's value would be)."""
+        tag = tag_of(stamp)
+        self.node.on_voltage(name, Float64(data=tag_answer(value, tag if tagged else tag ^ 1)))
 
     def expect(self, value: float | None) -> None:
         """The commands since the last call: exactly one, equal to ``value`` (None: none at all)."""
@@ -65,7 +69,7 @@ class Harness:
             assert new == [], f"no command expected, got {new}"
             return
         assert len(new) == 1, f"one command expected ({value}), got {new}"
-        assert new[0] == pytest.approx(min(max(value, -LIMIT), LIMIT), abs=1e-12), (new[0], value)
+        assert new[0] == pytest.approx(min(max(value, -LIMIT), LIMIT), abs=1e-9), (new[0], value)
         self.checked += 1
 
     def sample(self, X, before: bool = False, stamp: float | None = None, swingup: bool = False,
@@ -81,11 +85,16 @@ class Harness:
                    if self.gates[name].check(stamp, time.time()) == ACCEPTED]
         if before:
             for name, u in answers:
-                self.answer(name, u)
+                self.answer(name, u, stamp)
         self.state(X, stamp)
         if not before:
             for name, u in answers:
-                self.answer(name, u)
+                self.answer(name, u, stamp)
+
+
+def tag_of(stamp: float) -> int:
+    """The tag of a state stamped ``stamp`` (s)."""
+    return state_tag(state_to_msg(np.zeros(4), stamp))
 
 
 @pytest.fixture
@@ -196,8 +205,35 @@ def test_an_answer_after_the_deadline_is_not_published(harness):
     h.state(X(4), stamp=stamp)
     assert h.gates["stabilizer"].check(stamp, stamp) == ACCEPTED
     time.sleep(0.05)
-    h.answer("stabilizer", stab(X(4)))          # 50 ms after its state: expired
+    h.answer("stabilizer", stab(X(4)), stamp)   # 50 ms after its state: expired
     h.expect(None)
     assert h.node.expired == 3
     h.sample(X(5), stamp=time.time())
     h.expect(stab(X(5)))
+
+
+@pytest.mark.parametrize("rogue_first", [True, False])
+def test_an_answer_from_another_publisher_never_reaches_the_motor(harness, rogue_first):
+    """A value on the stabilizer's topic not tagged with its state (another process's: it cannot know the
+    tag) is never forwarded, whichever place in the stream it takes: 0 V and a fault at that state."""
+    h = harness
+    h.sample(X(1))
+    h.expect(0.0)
+    assert h.trigger("start")
+    h.sample(X(2))
+    h.expect(stab(X(2)))
+    t3 = time.time()
+    if rogue_first:                                # taken as the stabilizer's answer to state 3
+        h.state(X(3), t3)
+        h.answer("stabilizer", 7.77, t3, tagged=False)
+        h.answer("stabilizer", stab(X(3)), t3)
+    else:                                          # after the real answer: taken as the answer to state 4
+        h.sample(X(3), stamp=t3)
+        h.expect(stab(X(3)))
+        h.answer("stabilizer", 7.77, t3, tagged=False)
+        h.sample(X(4))
+    h.expect(0.0)
+    assert h.node.sup.mode == "fault" and "not tagged with its state" in h.node.sup.reason
+    assert 7.77 not in [round(v, 6) for v in h.sent]
+    h.sample(X(5))
+    h.expect(0.0)

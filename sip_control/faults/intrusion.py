@@ -162,7 +162,8 @@ def group_intrusion(workdir: Path, report: Callable[[Result], None],
         # controllers' topics (and the recorder, probe)
         add(_rogue_command(s, "/sip/voltage", 2, "plant 0 V, fault", ("publishers on /sip/voltage",), True))
         add(_rogue_command(s, "/sip/stabilizer/voltage", 2, "fault, 0 V",
-                           ("publishers on /sip/stabilizer/voltage", "cannot be paired", "out of step"), True))
+                           ("publishers on /sip/stabilizer/voltage", "cannot be paired", "out of step",
+                            "not tagged with its state"), True))
         # in balance the swing-up's answers are not used: the supervisor stops pairing them, the plant holds
         # 0 V while the graph shows the foreign publisher (the pendulum may fall meanwhile); none applied
         add(_rogue_command(s, "/sip/swingup/voltage", 2, "none applied", (), False))

@@ -14,6 +14,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from msg_adapters import topics as T
+from msg_adapters.answer import state_tag, tag_answer
 from msg_adapters.joint_state import try_msg_to_state
 from msg_adapters.ros.qos import CONTROL_QOS
 from msg_adapters.scalar import float_to_msg
@@ -73,7 +74,9 @@ class ControllerNode(Node):
     with ``min_subscribers`` subscriptions (the supervisor, and the recorder
     when there is one; :func:`subscribe_when_matched`): the plant starts when
     it sees the controllers' subscriptions, and by then their answers reach
-    the supervisor. Without it the first answer of a run was now and then
+    the supervisor. Each answer carries a tag of its state's stamp in its
+    lowest bits (:mod:`msg_adapters.answer`): the supervisor forwards only
+    an answer tagged with the state it pairs it with. Without it the first answer of a run was now and then
     lost (the supervisor's reader not yet matched), which stalls lockstep.
     """
 
@@ -97,5 +100,6 @@ class ControllerNode(Node):
         if self.gate.check(stamp, self.get_clock().now().nanoseconds * 1e-9) != ACCEPTED:
             self.dropped += 1   # the supervisor does not count it either
             return
-        self.pub.publish(float_to_msg(self.law.current(X) if np.all(np.isfinite(X)) else math.nan))
+        u = self.law.current(X) if np.all(np.isfinite(X)) else math.nan
+        self.pub.publish(float_to_msg(tag_answer(u, state_tag(msg))))   # the answer says which state
         self.answered += 1

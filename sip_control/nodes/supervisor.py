@@ -15,18 +15,18 @@ the centre of the track, e.g. after a soft-limit fault; see ``homing`` in
 
 Pairing: which answer belongs to which state
 --------------------------------------------
-The controllers' answers are Float64 without stamp or number: the k-th
-answer of a controller answers the k-th state counted by the rule all of
-them share (:func:`~sip_control.state_gate.counting_gate`,
-:class:`~sip_control.state_gate.Pairing`); state k is answered once the
-answers k of the controllers it needs are at hand (``balance``: the
-stabilizer's; ``swing_up``: the swing-up's and, inside the catch region, the
-stabilizer's; ``idle``, ``homing``, ``fault``: none). In real time a newer
+The k-th answer of a controller answers the k-th state counted by the rule
+all of them share (:func:`~sip_control.state_gate.counting_gate`,
+:class:`~sip_control.state_gate.Pairing`), and it must carry that state's
+tag (:mod:`msg_adapters.answer`; else it is not used and, from the active
+controller, a fault). State k is answered once the answers k it needs are
+at hand (``balance``: the stabilizer's; ``swing_up``: the swing-up's and,
+inside the catch region, the stabilizer's; else none). In real time a newer
 state gives up an older one still waiting (``skipped``), a counted state
 older than ``state_timeout`` is dropped (``late``), an answer at hand later
 than ``answer_deadline`` (> 0) after its state's stamp is not sent
-(``expired``); in lockstep every state is answered, in order. Where the counts
-can part, and why: :mod:`sip_control.state_gate` and docs/nodes.md, "Pairing".
+(``expired``); in lockstep every state is answered, in order. Where the
+counts can part: :mod:`sip_control.state_gate`, docs/nodes.md "Pairing".
 
 If the controller(s) awaited do not answer a state within
 ``controller_timeout`` (wall seconds), the supervisor faults and answers 0 V
@@ -38,38 +38,31 @@ supervisor goes to ``idle`` instead of faulting on the silence that follows.
 
 Bad states and a second commander
 ---------------------------------
-A JointState that cannot be decoded (names, lengths) is dropped and counted
-(``dropped``); late, future, duplicate and out-of-order states as above
-(diagnostics ``late``, ``future``, ``duplicate``, ``out_of_order``); a
-NaN or infinite value is a fault. The plant must be the only publisher of
-``/sip/joint_states``: another writer matched with the supervisor's reader
-(asked at every state, on the matched event and every 10 ms) or in the graph
-is a fault (``N publishers on /sip/joint_states``), before its first state
-is answered (``exclusive_states``, read-only, true by default; the plant
-holds 0 V meanwhile too). The supervisor must be the only publisher
-of ``/sip/voltage``: when the DDS layer matches another writer (a reader of
-``/sip/voltage`` of its own, on its matched event and every 10 ms; the graph
-as a second source), it faults (and the plant holds 0 V while there are
-two). A second writer on a controller's topic unpairs that controller at
-its next answer.
+A JointState that cannot be decoded is dropped and counted (``dropped``);
+late, future, duplicate and out-of-order states as above; NaN or inf is a
+fault. Another writer of ``/sip/joint_states`` matched with the
+supervisor's reader (asked at every state, on the matched event and every
+10 ms) or in the graph is a fault before its first state is answered
+(``exclusive_states``, read-only, true by default). Another writer of
+``/sip/voltage`` (seen by a reader of its own, likewise) is a fault; the
+plant holds 0 V while there are two. A second writer on a controller's
+topic unpairs that controller (its answers are not tagged).
 
 The recorder
 ------------
 With ``require_recorder`` (read-only; ``sip launch --record`` sets it), a
-recorder that was seen (a node ``recorder`` subscribed to ``/sip/mode``) and
-is gone stops a running supervisor (0 V, ``idle``): a run that is no longer
-recorded is brought to a safe stop, not torn down.
+recorder seen (a node ``recorder`` subscribed to ``/sip/mode``) and gone
+stops a running supervisor (0 V, ``idle``): a safe stop, not a teardown.
 
-Diagnostics ``fault_at``, ``zero_at``: the wall-clock time (s) of the last
-fault and of the first 0 V sent in it (``sip faults`` times its safe states so).
+Diagnostics ``fault_at``, ``zero_at``: wall-clock times (s) of the last fault
+and of the first 0 V sent in it (``sip faults`` times its safe states so).
 
 Parameters: the thresholds of :class:`~sip_control.supervisor.SupervisorConfig`
 (``voltage_limit`` defaults to ``limits.voltage``, ``soft_limit`` to
-``limits.track - 0.05``), changeable at run time; ``controller_timeout`` (s);
-``answer_deadline`` (s, 0 = none, read-only); ``autostart`` (start at the first
-accepted state); ``min_subscribers`` (the states are subscribed once
-``/sip/voltage`` is matched with this many subscriptions: the plant, and the
-recorder when there is one).
+``limits.track - 0.05``), live; ``controller_timeout`` (s); ``answer_deadline``
+(s, 0 = none, read-only); ``autostart`` (start at the first accepted state);
+``min_subscribers`` (states subscribed once ``/sip/voltage`` has as many
+subscriptions: the plant, and the recorder when there is one).
 """
 
 from __future__ import annotations
@@ -89,6 +82,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from msg_adapters import topics as T
+from msg_adapters.answer import carries, state_tag
 from msg_adapters.diagnostics import ERROR, OK, diagnostic_array
 from msg_adapters.ros.params import declare_model
 from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
@@ -153,7 +147,7 @@ class SupervisorNode(Node):
         self.pairing = Pairing(CONTROLLERS)
 
         self.n_states = 0           # states accepted
-        self.queue: list[tuple[int, np.ndarray, float]] = []  # (number, state, stamp) of the states to answer
+        self.queue: list[tuple[int, np.ndarray, float, int]] = []  # (number, state, stamp, tag) to answer
         self.started = False        # autostart done
         self.start_deadline: float | None = None  # a start waits for a controller's re-pairing until then
         self.unanswered_since: float | None = None  # monotonic time of the first state not answered since
@@ -224,14 +218,14 @@ class SupervisorNode(Node):
         if not self.lockstep:
             # real time: a command must answer the state it follows, so an older state still waiting
             # for its answer is given up (the plant holds the previous command)
-            for old, _, _ in self.queue:
+            for old, *_ in self.queue:
                 self.pairing.release(old)
                 self.skipped += 1
             self.queue.clear()
         self.pairing.want(k)
         if self.start_deadline is not None:
             self.deferred_start()
-        self.queue.append((k, X, stamp))
+        self.queue.append((k, X, stamp, state_tag(msg)))
         if len(self.queue) == 1:
             self.begin()
         self.try_answer()
@@ -261,8 +255,7 @@ class SupervisorNode(Node):
                     self.publish_mode()
 
     def on_voltage(self, name: str, msg: Float64) -> None:
-        # the writers matched now, asked of the reader for this very message: a second one (another
-        # process on the topic) makes the stream's count meaningless before the graph shows it
+        # a second writer matched (another process on the topic) makes the count meaningless
         n = self.sub_ctl[name].get_publisher_count()
         if n > 1:
             self.lose(name, f"{n} publishers on its topic")
@@ -289,7 +282,7 @@ class SupervisorNode(Node):
 
     def try_answer(self) -> None:
         while self.queue:
-            k, X, stamp = self.queue[0]
+            k, X, stamp, _ = self.queue[0]
             if any(self.pairing.answer(c, k) is None for c in self.needed(X)):
                 return
             limit = self.deadline()
@@ -307,12 +300,19 @@ class SupervisorNode(Node):
 
     def answer(self) -> None:
         """Answer the first state of the queue with the controllers' answers to it (None: not at hand)."""
-        k, X, _ = self.queue.pop(0)
+        k, X, _, tag = self.queue.pop(0)
         self.unanswered_since = time.monotonic() if self.queue else None
-        u, mode, _ = self.sup.command(self.pairing.answer("swingup", k), self.pairing.answer("stabilizer", k))
+        got = {c: self.pairing.answer(c, k) for c in CONTROLLERS}
+        for c in [c for c, v in got.items() if v is not None and not carries(v, tag)]:
+            # not tagged with this state (msg_adapters.answer): another process's, or the count is off
+            got[c] = None
+            self.lose(c, "an answer not tagged with its state")
+            if c == self.sup.active and self.sup.mode != FAULT:
+                self.sup.fault(f"an answer on /sip/{c}/voltage not tagged with its state: another publisher, "
+                               "or out of step; not applied")
+        u, mode, _ = self.sup.command(got["swingup"], got["stabilizer"])
         if np.all(np.isfinite(X)):
-            for c in CONTROLLERS:
-                v = self.pairing.answer(c, k)
+            for c, v in got.items():
                 if v is not None and not math.isfinite(v):
                     # a controller answers a finite state with NaN or inf only when broken, or when the
                     # answer is another publisher's: its count can no longer be trusted (re-based)
@@ -362,7 +362,7 @@ class SupervisorNode(Node):
         since = self.unanswered_since
         if since is not None and time.monotonic() - since > self.controller_timeout.value:
             if self.queue:
-                k, X, _ = self.queue[0]
+                k, X, *_ = self.queue[0]
                 late = [c for c in self.needed(X) if self.pairing.answer(c, k) is None]
                 self.sup.fault(f"no command from {', '.join(late)} within {self.controller_timeout.value} s")
                 for c in late:

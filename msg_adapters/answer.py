@@ -1,0 +1,72 @@
+"""A controller's answer carries which state it answers: a tag in the lowest bits of the voltage.
+
+The controllers answer every state with one ``std_msgs/Float64`` (V), a
+message with no stamp and no sender. The supervisor pairs answers with
+states by their place in each controller's stream
+(:mod:`sip_control.state_gate`), and the DDS layer here cannot tell it who
+sent a message (no publisher GID in rclpy's message info). So the answer
+itself says which state it answers: the lowest :data:`TAG_BITS` bits of its
+IEEE-754 significand are replaced by a tag of the answered state's stamp
+(:func:`state_tag`). The supervisor forwards a controller's answer to
+state k only if it carries state k's tag (:func:`carries`); an answer from
+any other process (which knows nothing of the tag), or one paired with the
+wrong state, fails the check with probability ``1 - 2**-TAG_BITS`` and is
+never applied.
+
+The cost: a tagged voltage differs from the law's by at most
+``2**-(52 - TAG_BITS)`` of its magnitude (1.5e-11 relative, 1.5e-10 V at
+10 V), far below the amplifier's resolution. An exact 0 V becomes a
+subnormal number (below 1e-319 V). NaN and inf are left as they are: the
+supervisor faults on a non-finite answer whatever state it answers.
+
+Pure Python: no ROS import; :func:`state_tag` reads ``msg.header.stamp``
+of any JointState-like object.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from typing import Any
+
+__all__ = ["TAG_BITS", "carries", "stamp_tag", "state_tag", "tag_answer"]
+
+#: Bits of the significand that carry the tag.
+TAG_BITS = 16
+_MASK = (1 << TAG_BITS) - 1
+_U64 = 0xFFFF_FFFF_FFFF_FFFF
+
+
+def stamp_tag(stamp_ns: int) -> int:
+    """The tag of a state stamped ``stamp_ns`` (integer nanoseconds): ``TAG_BITS`` bits.
+
+    The top bits of the SplitMix64 finalizer of the stamp: neighbouring stamps get unrelated tags.
+    """
+    z = (int(stamp_ns) + 0x9E3779B97F4A7C15) & _U64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _U64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _U64
+    return (z ^ (z >> 31)) >> (64 - TAG_BITS)
+
+
+def state_tag(msg: Any) -> int:
+    """The tag of a JointState's ``header.stamp``."""
+    stamp = msg.header.stamp
+    return stamp_tag(int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec))
+
+
+def _bits(u: float) -> int:
+    return struct.unpack("<Q", struct.pack("<d", u))[0]
+
+
+def tag_answer(u: float, tag: int) -> float:
+    """``u`` (V) with ``tag`` in its lowest ``TAG_BITS`` significand bits; NaN and inf unchanged."""
+    u = float(u)
+    if not math.isfinite(u):
+        return u
+    return struct.unpack("<d", struct.pack("<Q", (_bits(u) & ~_MASK) | (tag & _MASK)))[0]
+
+
+def carries(value: float, tag: int) -> bool:
+    """Whether ``value`` carries ``tag``; a non-finite value carries every tag (see the module docstring)."""
+    value = float(value)
+    return not math.isfinite(value) or (_bits(value) & _MASK) == (tag & _MASK)
