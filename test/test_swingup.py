@@ -289,12 +289,14 @@ def test_clopper_pearson_upper_bound():
 
     from sip_control.swingup.trials import clopper_pearson_upper
 
-    assert clopper_pearson_upper(0, 1000) == pytest.approx(1 - 0.025 ** (1 / 1000))
-    assert clopper_pearson_upper(0, 1000) == pytest.approx(0.00368, abs=1e-5)
-    # the bound is the rate at which k or fewer failures have probability 2.5 %
-    for k, n in ((1, 50), (3, 1000), (13, 50)):
+    # 0 failures in n: the rate at which n successes in a row have probability 5 % ("rule of three")
+    assert clopper_pearson_upper(0, 1000) == pytest.approx(1 - 0.05 ** (1 / 1000))
+    assert clopper_pearson_upper(0, 1000) == pytest.approx(0.002991, abs=1e-6)
+    # the bound is the rate at which k or fewer failures have probability 5 %
+    for k, n in ((0, 50), (1, 50), (3, 1000), (13, 50)):
         ub = clopper_pearson_upper(k, n)
-        assert binom.cdf(k, n, ub) == pytest.approx(0.025, rel=1e-6)
+        assert binom.cdf(k, n, ub) == pytest.approx(0.05, rel=1e-6)
+    assert clopper_pearson_upper(0, 1000, confidence=0.975) == pytest.approx(1 - 0.025 ** (1 / 1000))
     assert clopper_pearson_upper(5, 5) == 1.0
     with pytest.raises(ValueError):
         clopper_pearson_upper(6, 5)

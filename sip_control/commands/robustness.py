@@ -33,7 +33,7 @@ unless ``--workers`` or ``--scheduler`` is given (then one thread per job); ``--
 reference; the same figures and JSON) over ``--workers`` forked processes
 (:func:`sip_control.batch.map_jobs`). Per
 law the failure rate is printed with its 95 % upper confidence bound
-(Clopper-Pearson, :func:`sip_control.swingup.trials.clopper_pearson_upper`).
+(one-sided Clopper-Pearson, :func:`sip_control.swingup.trials.clopper_pearson_upper`).
 """
 
 from __future__ import annotations
@@ -210,8 +210,8 @@ def run(args: argparse.Namespace) -> int:
             if x is not None:
                 errs = ", ".join(f"{k} {100 * (facs[j][k][i] - 1):+.1f}%" for k in PERTURBED)
                 print(f"  trial {i}: {x}; x0 = {X0s[j][i, 0]:+.3f} m, alpha0 = {X0s[j][i, 1]:.3f} rad; {errs}")
-    print("(95% upper bound: Clopper-Pearson, the 0.975 quantile of Beta(k + 1, n - k) for k failures in n;"
-          " 1 - 0.025^(1/n) for k = 0)")
+    print("(95% upper bound: one-sided Clopper-Pearson, the 0.95 quantile of Beta(k + 1, n - k) for k failures"
+          " in n; 1 - 0.05^(1/n) for k = 0)")
     print(f"({el:.1f} s)")
     return 0 if total_ok == len(laws) * N else 1
 

@@ -367,11 +367,13 @@ def trial_chunk(job: dict) -> Run:
 
 
 def clopper_pearson_upper(failures: int, n: int, confidence: float = 0.95) -> float:
-    """The upper end of the two-sided Clopper-Pearson interval of a failure rate.
+    """The one-sided upper confidence bound of a failure rate (Clopper-Pearson).
 
-    The exact binomial bound: with ``k`` failures in ``n`` trials the upper end is the
-    ``1 - (1 - confidence)/2`` quantile of ``Beta(k + 1, n - k)``, and ``1 - ((1 - confidence)/2)^(1/n)``
-    for ``k = 0`` (``0.37 %`` at ``n = 1000``, 95 %).
+    The exact binomial bound: the rate ``p`` at which ``k`` or fewer failures in ``n`` trials have
+    probability ``1 - confidence``, i.e. the ``confidence`` quantile of ``Beta(k + 1, n - k)``;
+    ``1 - (1 - confidence)^(1/n)`` for ``k = 0`` (``0.30 %`` at ``n = 1000``, 95 %: the "rule of
+    three", about 3/n). The true rate is below it with probability ``confidence``. (The upper end
+    of the two-sided 95 % interval is the one-sided 97.5 % bound: 0.37 % at ``n = 1000``.)
 
     Parameters
     ----------
@@ -380,7 +382,7 @@ def clopper_pearson_upper(failures: int, n: int, confidence: float = 0.95) -> fl
     n : int
         Trials, ``n >= 1``.
     confidence : float
-        Of the two-sided interval (-), in (0, 1).
+        Of the bound (-), in (0, 1).
 
     Returns
     -------
@@ -391,9 +393,9 @@ def clopper_pearson_upper(failures: int, n: int, confidence: float = 0.95) -> fl
 
     if not 0 <= failures <= n or n < 1:
         raise ValueError(f"need 0 <= failures <= n and n >= 1, got {failures}, {n}")
-    a = (1.0 - confidence) / 2.0
+    a = 1.0 - confidence
     if failures == n:
         return 1.0
     if failures == 0:
         return 1.0 - a ** (1.0 / n)
-    return float(beta.ppf(1.0 - a, failures + 1, n - failures))
+    return float(beta.ppf(confidence, failures + 1, n - failures))
