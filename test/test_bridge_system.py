@@ -28,6 +28,8 @@ import numpy as np
 import pytest
 from graph_run import REPO, node_process
 
+from sip_plant.envelope import TIMEOUT
+
 PARAMS = str(REPO / "config" / "sip.yaml")
 RATE = 500.0  # Hz
 
@@ -177,7 +179,8 @@ def test_balances_through_the_bridge_and_the_motor_stops_when_the_supervisor_die
     assert t[after][-1] > t_last + 0.3 and V[after][-1] == 0.0, "motor still driven after the supervisor died"
     assert V[-1] == 0.0
     driven = t[after & (t > t_last) & (V != 0.0)]
-    assert driven.size == 0 or driven[-1] - t_last < 0.100 + 1e-3  # cut at the first period past 100 ms
+    # cut within the watchdog the bridge requests by default (the shipped TIMEOUT, 30 ms)
+    assert driven.size == 0 or driven[-1] - t_last < round(TIMEOUT * 1e3) * 1e-3 + 1e-3
     for name in ("plant_bridge", "stabilizer", "emulator"):
         assert "Traceback" not in logs[name], logs[name]
 

@@ -35,7 +35,7 @@ Parameters
 ----------
 ``port`` (path of the serial device), ``baudrate`` (921600; ignored by USB
 CDC and pseudo-terminals), ``rate`` (Hz, 500: the state rate requested),
-``watchdog_ms`` (100: the device watchdog requested), ``cart_resolution``
+``watchdog_ms`` (30, the shipped ``TIMEOUT``: the device watchdog requested), ``cart_resolution``
 (m/count, 2.275e-5), ``pendulum_resolution`` (rad/count, 2 pi/4096),
 ``velocity_cutoff`` (Hz, 20: cut-off of the filtered differentiation),
 ``state_timeout`` (s, 0.1: host watchdog), ``reconnect_period`` (s, 1.0),
@@ -72,6 +72,7 @@ from msg_adapters.ros.params import declare_model
 from msg_adapters.ros.runtime import spin_node
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
 from sip_plant.commander import CommanderCheck
+from sip_plant.envelope import TIMEOUT
 from sip_plant.hardware import protocol as pr
 from sip_plant.hardware.link import CART_RESOLUTION, DEFAULT_CUTOFF, PENDULUM_RESOLUTION, HostLink, Sample
 from sip_plant.model import motor_force
@@ -99,7 +100,8 @@ class PlantBridgeNode(CommanderWatch, Node):
         self.port_path = param("port", "", "serial device of the cart's board")
         self.baudrate = param("baudrate", 921600, "UART baud rate (ignored by USB CDC and ptys)")
         rate = param("rate", 500.0, "state rate requested from the device (Hz)")
-        watchdog_ms = param("watchdog_ms", 100, "device watchdog requested (ms)")
+        watchdog_ms = param("watchdog_ms", round(TIMEOUT * 1e3), "device watchdog requested (ms; 0: the device's "
+                            "default): no command for this long and the board sets 0 V, amplifier off")
         if not (isinstance(rate, float) and 16.0 <= rate <= 1000.0):
             raise ValueError(f"rate must be within 16..1000 Hz (the protocol's state period), got {rate!r}")
         if not 0 <= watchdog_ms <= 1000:
