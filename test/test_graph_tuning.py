@@ -24,6 +24,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
+from msg_adapters.answer import TAG_BITS
 from msg_adapters.bag import read_run
 from sip_control.stabilizers import make_stabilizer
 from sip_plant.params import load_params
@@ -137,8 +138,10 @@ def test_live_tuning(ros_env, tmp_path):
     run = read_run(bag)
     u = run.stabilizer.value
     assert len(u) == len(run.t) == 4001
-    is_old = np.abs(u - old(run.X)) < 1e-12
-    is_new = np.abs(u - new(run.X)) < 1e-12
+    # equal but for the tag each answer carries in its lowest bits (msg_adapters.answer)
+    tag = 2.0 ** -(52 - TAG_BITS)
+    is_old = np.abs(u - old(run.X)) <= tag * np.abs(old(run.X)) + 1e-12
+    is_new = np.abs(u - new(run.X)) <= tag * np.abs(new(run.X)) + 1e-12
     assert np.all(is_old | is_new), "a command from neither law"
     k = int(np.argmax(~is_old))  # first sample not answered by the old law
     assert 50 <= k < len(u) - 50, (k, n_before)
