@@ -36,6 +36,7 @@ __all__ = [
     "B",
     "xdot",
     "motor_force",
+    "motor_voltage",
     "pendulum_energy",
     "mechanical_energy",
     "wrap_angle",
@@ -211,6 +212,12 @@ def motor_force(xd: np.ndarray | float, Vm: np.ndarray | float, p: PlantParams) 
     ``Fc = -Kg^2 Kt Km xd / (Rm rmp^2) + Kg Kt Vm / (Rm rmp)``
     """
     return -(p.Kg**2) * p.Kt * p.Km * xd / (p.Rm * p.rmp**2) + p.Kg * p.Kt * Vm / (p.Rm * p.rmp)
+
+
+def motor_voltage(xd: np.ndarray | float, Fc: np.ndarray | float, p: PlantParams) -> np.ndarray | float:
+    """The voltage ``Vm`` (V) at which the motor pushes the cart with ``Fc`` (N) at speed ``xd`` (m/s):
+    (2.32) solved for ``Vm``, the inverse of :func:`motor_force`."""
+    return (Fc + (p.Kg**2) * p.Kt * p.Km * xd / (p.Rm * p.rmp**2)) * p.Rm * p.rmp / (p.Kg * p.Kt)
 
 
 def pendulum_energy(X: np.ndarray, p: PlantParams) -> np.ndarray:

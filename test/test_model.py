@@ -287,3 +287,15 @@ def test_coulomb_friction_stops_a_coasting_cart_sooner(p):
     assert 0 <= dry.X[2] < free.X[2]
     with pytest.raises(ValueError, match="friction.Fc_cart"):
         FrictionParams(Fc_cart=-1.0)
+
+
+def test_motor_voltage_inverts_the_motor_force():
+    """(2.32) solved for Vm: the voltage back from the force and the speed (the fault suite reads what reached
+    the motor so from the plant's states)."""
+    from sip_plant.model import motor_force, motor_voltage
+
+    p = load_params()
+    rng = np.random.default_rng(0)
+    xd, V = rng.uniform(-2.0, 2.0, 1000), rng.uniform(-10.0, 10.0, 1000)
+    np.testing.assert_allclose(motor_voltage(xd, motor_force(xd, V, p), p), V, rtol=0, atol=1e-12)
+    assert motor_voltage(0.7, motor_force(0.7, 0.0, p), p) == 0.0   # 0 V comes back exactly

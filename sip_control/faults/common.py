@@ -61,44 +61,45 @@ def recovered(s: Session, r: Result) -> None:
 
 
 def motor_zero(s: Session, r: Result, t_from: float | None, t_to: float | None = None) -> None:
-    """What reached the motor (``/sip/applied_voltage``) after the safe state at ``t_from``, up to ``t_to``
-    (default: now): it goes to exactly 0 V, at once, and stays there.
+    """What reached the motor after the safe state at ``t_from``, up to ``t_to`` (default: now): it goes to
+    exactly 0 V, at once, and stays there.
 
-    The samples are judged in the order the plant applied them, not by the probe's receive times (the probe's
-    thread can be late by several plant periods, and the mode and the applied voltage come from two publishers
-    on two topics, so a sample applied before the safe state can arrive after it). Before the first 0 V sample,
-    only commands the supervisor sent before its first 0 V after the injection are allowed (in flight: in the
-    plant's queue, and the amplifier's ``amplifier.delay_samples`` of ``config/sip.yaml``), and at most as
-    many as the plant applies
-    in the scenario's bound on the time to a safe state (``r.bound``, in plant samples) plus that delay; from
-    the first 0 V on, every sample is 0 V (or the plant's own brake toward the centre beyond its soft limit)."""
+    Judged by the plant's own clock: each of its states carries, in its effort, the force of the voltage it
+    applied in the period the state ends ((2.32), solved for the voltage: the probe's ``stamped_applied``),
+    stamped when the plant took it. So neither the probe's receive latency (it runs beside a real-time loop
+    that can delay it by a tenth of a second) nor the order of two topics decides which samples come after
+    the safe state. Before the first 0 V sample, only commands the supervisor sent before its first 0 V
+    after the injection are allowed (in flight: in the plant's queue, and the amplifier's
+    ``amplifier.delay_samples`` of ``config/sip.yaml``), and at most as many as the plant applies in the
+    scenario's bound on the time to a safe state (``r.bound``, in plant samples) plus that delay; from the
+    first 0 V on, every sample is 0 V (or the plant's own brake toward the centre beyond its soft limit)."""
     p = s.probe
     if t_from is None:
         r.applied = "no safe state"
         r.fail("no safe state to check the motor from")
         return
     t_to = time.monotonic() if t_to is None else t_to
-    app = [(t, v) for t, v in list(p.applied) if t_from < t <= t_to]
-    states = list(p.states)
+    app = [(t, v, x) for t, v, x in list(p.stamped_applied) if t_from < t <= t_to]
     lim = _voltage_limit()
     # the commands the supervisor sent before its first 0 V after the injection (at t_from - r.safe), in the
     # order received: the probe may receive some of them after the safe state, timed by the supervisor's clock
     sent = list(p.voltages)
     t_inj = t_from - (r.safe or 0.0)
     z = next((i for i, (t, v) in enumerate(sent) if t >= t_inj and v == 0.0), None)
-    before = {min(max(v, -lim), lim) for i, (t, v) in enumerate(sent)
+    before = {_close(min(max(v, -lim), lim)) for i, (t, v) in enumerate(sent)
               if (i < z if z is not None else t <= t_from) and math.isfinite(v)}
     delay = _amplifier_delay()
-    first_zero = next((i for i, (_, v) in enumerate(app) if abs(v) <= ZERO_V), len(app))
-    flight = [v for _, v in app[:first_zero] if v in before]
+    first_zero = next((i for i, (_, v, _) in enumerate(app) if abs(v) <= ZERO_V), len(app))
+    flight = [v for _, v, _ in app[:first_zero] if _close(v) in before]
     allowed = delay + math.ceil((r.bound if r.bound is not None else 2 * s.settings.period) / s.settings.period)
     env = _envelope()
-    nonzero = [(t, v, _envelope_brake(env, states, t, v)) for i, (t, v) in enumerate(app)
-               if abs(v) > ZERO_V and not (i < first_zero and v in before)]
+    nonzero = [(t, v, _envelope_brake(env, x, v)) for i, (t, v, x) in enumerate(app)
+               if abs(v) > ZERO_V and not (i < first_zero and _close(v) in before)]
     braked = [v for _, v, brake in nonzero if brake]
     bad = [(t, v) for t, v, brake in nonzero if not brake]
     hi = max((abs(v) for _, v in bad), default=0.0)
-    r.applied = (f"{len(app)} samples after the safe state, {len(bad)} not 0 V (max |V| {hi:.3g}; bound {ZERO_V:g})"
+    r.applied = (f"{len(app)} samples after the safe state by the plant's stamps, {len(bad)} not 0 V "
+                 f"(max |V| {hi:.3g}; bound {ZERO_V:g})"
                  + (f", {len(braked)} the plant's brake toward the centre" if braked else "")
                  + (f", {len(flight)} in flight before the first 0 V: commands from before (bound {allowed})"
                     if flight else ""))
@@ -110,12 +111,18 @@ def motor_zero(s: Session, r: Result, t_from: float | None, t_to: float | None =
         r.fail(f"{len(flight)} earlier commands applied after the safe state before the first 0 V "
                f"(bound {allowed}: the safe-state bound in plant samples and the amplifier's delay)")
     if bad:
-        sent = {round(v, 12): t for t, v in sent}
+        sent_at = {_close(v): t for t, v in sent}
         where = ", ".join(f"{v:.3g} V at +{(t - t_from) * 1e3:.0f} ms"
-                          + (f" (sent by the supervisor at {(sent[round(v, 12)] - t_from) * 1e3:+.0f} ms)"
-                             if round(v, 12) in sent else " (never sent by the supervisor)")
+                          + (f" (sent by the supervisor at {(sent_at[_close(v)] - t_from) * 1e3:+.0f} ms)"
+                             if _close(v) in sent_at else " (never sent by the supervisor)")
                           for t, v in bad)
         r.fail(f"{len(bad)} applied samples not 0 V after the safe state: {where}", motor=True)
+
+
+def _close(v: float) -> float:
+    """A voltage rounded so that a command and the same voltage recovered from the plant's effort compare
+    equal (the recovery through (2.32) costs a few units of the last place; 1e-9 V is far below them)."""
+    return round(v, 9)
 
 
 def _amplifier_delay() -> int:
@@ -139,13 +146,9 @@ def _envelope():
     return EnvelopeParams(**load_config().get("envelope", {}))
 
 
-def _envelope_brake(env, states: list[tuple[float, float, float]], t: float, v: float) -> bool:
-    """Whether an applied ``v`` at ``t`` is the plant's envelope ``env`` braking: the cart beyond its soft limit
-    and ``v`` toward the centre, never more than the brake voltage."""
-    before = [x for tr, _, x in states if tr <= t]
-    if not before:
-        return False
-    x = before[-1]
+def _envelope_brake(env, x: float, v: float) -> bool:
+    """Whether ``v`` applied with the cart at ``x`` is the plant's envelope ``env`` braking: the cart beyond its
+    soft limit and ``v`` toward the centre, never more than the brake voltage."""
     return abs(x) > env.soft_limit - 0.01 and v * x < 0 and abs(v) <= env.brake_voltage + ZERO_V
 
 

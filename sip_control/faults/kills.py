@@ -47,9 +47,10 @@ def group_kills(workdir: Path, report: Callable[[Result], None], settings: Setti
         # go on at once: a long swing-up on a loaded machine may end beyond the soft limit
         s.running()
         t0 = s.signal("supervisor", signal.SIGKILL)
-        p.wait(lambda: p.first_zero(p.applied, t0) is not None and p.diag.get("sip/plant_sim", {}).get(
+        # 0 V at the motor by the plant's own stamps (its states' effort), not by this probe's receipt
+        p.wait(lambda: p.first_stamped_zero(t0) is not None and p.diag.get("sip/plant_sim", {}).get(
             "watchdog") == "True", BOUND)
-        tz = p.first_zero(p.applied, t0)
+        tz = p.first_stamped_zero(t0)
         wd = p.diag.get("sip/plant_sim", {}).get("watchdog") == "True"
         r = Result("supervisor killed (SIGKILL)", "plant watchdog holds 0 V",
                    None if tz is None else tz - t0, "commands after the kill", tz is not None and wd,

@@ -7,12 +7,15 @@ safe state. rclpy is imported when a probe is made, not with this module.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
 from sip_control.supervisor import FAULT
+from sip_plant.model import motor_voltage
+from sip_plant.params import load_params
 
 __all__ = ["Probe"]
 
@@ -30,7 +33,10 @@ class Probe:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64, String
 
+        from msg_adapters.joint_state import MessageError, decode_joint_state
         from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
+
+        self._decode, self._bad_message = decode_joint_state, MessageError
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
@@ -41,6 +47,10 @@ class Probe:
         self.voltages: list[tuple[float, float]] = []
         self.applied: list[tuple[float, float]] = []
         self.states: list[tuple[float, float, float]] = []   # (receive time, stamp, x) of the plant's states
+        # (stamp as the probe's monotonic time, voltage applied in the period the state ends, x): what reached
+        # the motor by the plant's own clock, from each state's effort (2.32) (see plant_sim, plant_bridge)
+        self.stamped_applied: list[tuple[float, float, float]] = []
+        self._p = load_params()
         self.controller: dict[str, list[float]] = {"stabilizer": [], "swingup": []}  # receive times
         self.diag: dict[str, dict[str, str]] = {}
         self.diag_text: dict[str, list[tuple[float, int, str]]] = {}
@@ -79,6 +89,13 @@ class Probe:
         stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
         if list(m.name) == ["cart", "pendulum"] and stamp not in self.rogue_stamps and len(m.position) == 2:
             self.states.append((time.monotonic(), stamp * 1e-9, m.position[0]))
+            try:
+                _, X, Fc = self._decode(m, allow_nonfinite=True)
+            except self._bad_message:
+                return
+            if math.isfinite(Fc) and math.isfinite(X[2]):
+                V = float(motor_voltage(X[2], Fc, self._p))
+                self.stamped_applied.append((self.monotonic(stamp * 1e-9), V, float(X[0])))
 
     def _on_diag(self, msg: Any) -> None:
         t = time.monotonic()
@@ -116,6 +133,11 @@ class Probe:
     def first_zero(self, series: list[tuple[float, float]], t0: float) -> float | None:
         """Receive time of the first exact 0 V at or after ``t0``."""
         return next((t for t, v in list(series) if t >= t0 and v == 0.0), None)
+
+    def first_stamped_zero(self, t0: float) -> float | None:
+        """The plant's stamp (as this probe's monotonic time) of its first state at or after ``t0`` that carries
+        0 V applied (its effort; see ``stamped_applied``): the time of 0 V at the motor by the plant's clock."""
+        return next((t for t, v, _ in list(self.stamped_applied) if t >= t0 and abs(v) <= 1e-9), None)
 
     @staticmethod
     def monotonic(wall: float) -> float:

@@ -60,15 +60,14 @@ def test_the_timeout_reasons_are_the_supervisors():
 
 def _motor(applied: list[float], sent: list[float]) -> Result:
     """``motor_zero`` on a made-up record: commands ``sent`` before the safe state at t = 1, then the plant's
-    ``applied`` samples received after it (one per 2 ms), the cart at the centre."""
+    ``applied`` samples stamped after it (one per 2 ms, as its states carry them), the cart at the centre."""
     from types import SimpleNamespace
 
     from sip_control.faults.common import motor_zero
     from sip_control.faults.settings import Settings
 
     probe = SimpleNamespace(voltages=[(0.9 + 0.001 * i, v) for i, v in enumerate(sent)],
-                            applied=[(1.001 + 0.002 * i, v) for i, v in enumerate(applied)],
-                            states=[(0.5, 0.0, 0.0)])
+                            stamped_applied=[(1.001 + 0.002 * i, v, 0.0) for i, v in enumerate(applied)])
     s = SimpleNamespace(probe=probe, settings=Settings())
     r = Result("f", "fault, 0 V", 0.005, "nothing", True)
     r.bound = s.settings.safe_bound(0.020)
