@@ -68,8 +68,10 @@ class Topic:
 TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic(STATE, JOINT_STATE, "control", ("plant_sim", "plant_bridge"),
           "the state [x (m), alpha (rad)], velocities, effort = motor force (N)"),
-    Topic(SWINGUP_VOLTAGE, FLOAT64, "control", ("swingup",), "the swing-up law's voltage (V)"),
-    Topic(STABILIZER_VOLTAGE, FLOAT64, "control", ("stabilizer",), "the stabilizer's voltage (V)"),
+    Topic(SWINGUP_VOLTAGE, FLOAT64, "control", ("swingup",),
+          "the swing-up law's voltage (V), tagged with its state (answer.py)"),
+    Topic(STABILIZER_VOLTAGE, FLOAT64, "control", ("stabilizer",),
+          "the stabilizer's voltage (V), tagged with its state (answer.py)"),
     Topic(VOLTAGE, FLOAT64, "control", ("supervisor",), "the motor command chosen by the supervisor (V)"),
     Topic(APPLIED_VOLTAGE, FLOAT64, "control", ("plant_sim", "plant_bridge"),
           "the voltage applied to the motor after the plant's limits (V)"),

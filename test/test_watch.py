@@ -218,8 +218,6 @@ def _until_balance(tmux: Tmux, timeout: float) -> tuple[float, int]:
 @pytest.mark.slow
 @pytest.mark.realtime
 @pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed")
-@pytest.mark.xfail(strict=False, reason="the screen stood at its first state in 1 of 2 full runs here (loaded "
-                   "machine); not explained")
 def test_watch_under_tmux(ros_env, tmp_path):
     pytest.importorskip("urwid")
     env = _env(ros_env)
