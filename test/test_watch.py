@@ -233,11 +233,11 @@ def test_watch_under_tmux(ros_env, tmp_path):
              "-e", "LANG=C.UTF-8", *e_args, cmd)
         # the graph starts (autostart, in the catch region): balance, the pendulum up
         _until_balance(tmux, 240)
-        screen = tmux.screen()
-        assert re.search(r"^loop\s+500 Hz\s+\d+ steps\s+latency median [\d.]+ p99 [\d.]+ max [\d.]+ ms\s+"
-                         r"stale steps \d+", screen, re.M), screen
-        assert re.search(r"^voltage\s+stabilizer\s+[+-][\d.]+ V\s+swing-up\s+[+-][\d.]+ V\s+command\s+[+-][\d.]+ V"
-                         r"\s+applied\s+[+-][\d.]+ V", screen, re.M), screen
+        # the loop figures come with the plant's diagnostics (1 Hz): the first ones may not have a latency yet
+        tmux.wait(r"^loop\s+500 Hz\s+\d+ steps\s+latency median [\d.]+ p99 [\d.]+ max [\d.]+ ms\s+"
+                  r"stale steps \d+", 10, "the loop's figures")
+        tmux.wait(r"^voltage\s+stabilizer\s+[+-][\d.]+ V\s+swing-up\s+[+-][\d.]+ V\s+command\s+[+-][\d.]+ V"
+                  r"\s+applied\s+[+-][\d.]+ V", 10, "the voltages")
 
         tmux("send-keys", "-t", "watch", "s")
         tmux.wait(r"^status\s+stop: (stopped|already idle)", 30, "the answer to stop")
