@@ -117,13 +117,17 @@ def group_bad_input(workdir: Path, report: Callable[[Result], None], settings: S
             p.close_rogue_state()
             recovered(s, r)
             add(r)
-        # the plant stops publishing (SIGSTOP), then goes on late
+        # the plant stops publishing (SIGSTOP), then goes on late: resumed after 0.5 s whatever the supervisor
+        # did meanwhile (a plant stopped for longer than its participant's lease, 3 s, leaves the graph). Stopped
+        # between two sends of its last state, the plant can leave it with the supervisor and not the
+        # stabilizer: then the supervisor, waiting for that answer, faults on the controller's timeout, which
+        # equals the state timeout by default; either is the designed reaction.
         s.running()
         t0 = s.signal("plant_sim", signal.SIGSTOP)
-        r = faulted(s, "states stop (plant frozen 0.5 s)", "fault (stale), 0 V", t0, "stale state",
-                     need_voltage=False)
-        time.sleep(max(0.0, 0.5 - (time.monotonic() - t0)))
+        time.sleep(0.5)
         s.signal("plant_sim", signal.SIGCONT)
+        r = faulted(s, "states stop (plant frozen 0.5 s)", "fault (stale), 0 V", t0,
+                    ("stale state", "no command from stabilizer"), need_voltage=False)
         time.sleep(0.2)  # what the plant applies once it runs again, before the reset
         motor_zero(s, r, None if r.safe is None else t0 + r.safe)
         recovered(s, r)

@@ -23,9 +23,10 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.realtime]
 #: rerun; a failure of theirs is an xfail with its line, but a wrong voltage at the motor (a sample not 0 V
 #: after the safe state, a rogue sample past the first) fails them as any other (``check``).
 FRAGILE = {
-    "states stop (plant frozen 0.5 s)": "a command queued during the freeze was applied after the plant's "
-                                        "refusal of two periods (0.29 V, 1 of 8 runs); the refusal now lasts the "
-                                        "hold limit: 2 of 2 runs passed since",
+    "states stop (plant frozen 0.5 s)": "the supervisor faulted on the controller's timeout, not the stale "
+                                        "state (the plant stopped between the sends of its last state; both "
+                                        "0.25 s), and the plant then stayed frozen 3 s, past its lease: both "
+                                        "reasons accepted and the plant resumed at 0.5 s since (one run)",
     "pendulum falls (0.9 rad pulse)": "the release to swing-up not seen by the probe in one run",
     "stabilizer killed (SIGKILL)": "time to safe state over its bound under load (279 ms > 274 ms seen); the "
                                    "probe received no applied sample in its 1 s hold once (the bag has them)",
