@@ -179,12 +179,12 @@ class SupervisorNode(Node):
                                f"supervisor ready ({'lockstep' if self.lockstep else 'real time'})")
 
     def subscribe(self) -> None:
-        """Once /sip/voltage reaches the plant: the states, and /sip/voltage itself (its writers).
-
-        The reader of /sip/voltage is there for its matched writers, which the DDS layer knows at
-        once, ahead of the graph (which lags by up to a second): the supervisor's own and, if any,
-        another process's. Its messages are not used.
-        """
+        """Once /sip/voltage reaches the plant: the states, and /sip/voltage itself (its writers: known to the
+        DDS layer at once, ahead of the graph; its messages are not used). Answers received before this answer
+        states never counted here (a supervisor restarted in a running loop): their controllers are re-based
+        on the first states (:meth:`Pairing.lose`; a start waits for it). At a launch there are none."""
+        for c in [c for c in CONTROLLERS if self.pairing.received[c]] if not self.lockstep else []:
+            self.pairing.lose(c)
         state_events = SubscriptionEventCallbacks(matched=lambda info: self.check_state_writers(info.current_count))
         self.sub_state = self.create_subscription(JointState, T.STATE, self.on_state, CONTROL_QOS,
                                                   event_callbacks=state_events)
