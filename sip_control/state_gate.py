@@ -6,8 +6,11 @@ Pure Python (no ROS): the rule that the controller nodes and the
 The problem
 -----------
 The controllers answer states on ``std_msgs/Float64`` topics: an answer
-carries no stamp and no number, so the supervisor can only tell which state
-it answers by its place in the controller's stream.
+carries no stamp and no number, so the supervisor tells which state it
+answers by its place in the controller's stream (below), and checks it by
+the tag of its state's stamp that the answer carries in its lowest bits
+(:mod:`msg_adapters.answer`, in the supervisor node: a check, not the
+pairing; an answer that fails it is not used).
 
 The rule
 --------
