@@ -45,10 +45,13 @@ def test_a_killed_recorder_stops_the_cart_and_the_graph_runs_on(ros_env, tmp_pat
     """SIGKILL the recorder during balance: the supervisor stops (idle, 0 V applied), the graph is not
     torn down (the plant runs on to its duration), and the launch reports the run as not recorded."""
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64, String
+    from std_srvs.srv import Trigger
 
-    from msg_adapters.ros.qos import CONTROL_QOS, LATCHED_QOS
+    from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
+    from sip_control.faults.session import STARVED
 
     bag = tmp_path / "bag"
     # the probe joins before the graph starts: a reader joining the plant's topics while the loop runs can
@@ -64,6 +67,10 @@ def test_a_killed_recorder_stops_the_cart_and_the_graph_runs_on(ros_env, tmp_pat
     node.create_subscription(String, "/sip/mode", lambda m: modes.append((time.monotonic(), m.data)), LATCHED_QOS)
     node.create_subscription(Float64, "/sip/applied_voltage", lambda m: applied.append((time.monotonic(), m.data)),
                              CONTROL_QOS)
+    reason = {"text": ""}   # the supervisor's last reason
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: reason.update(
+        text=next((s.message for s in m.status if s.name == "sip/supervisor"), reason["text"])), DIAGNOSTICS_QOS)
+    triggers = {op: node.create_client(Trigger, f"/sip/supervisor/{op}") for op in ("reset", "start")}
     proc = launch(ros_env, tmp_path, "--duration", "12", "--bag", str(bag))
 
     def spin(cond, seconds: float) -> bool:
@@ -75,7 +82,22 @@ def test_a_killed_recorder_stops_the_cart_and_the_graph_runs_on(ros_env, tmp_pat
     try:
         pids = node_pids(proc)
         assert "recorder" in pids, "sip launch did not report its nodes"
-        assert spin(lambda: modes and modes[-1][1] == "balance" and len(applied) > 250, 60), modes[-3:]
+        # a timing fault before the kill (a stale state or a late answer at the shipped 30 ms, on a loaded
+        # machine) is not what this test is about: reset and start again, as a user would, at most twice;
+        # any other fault fails the test
+        for _ in range(3):
+            up = spin(lambda: modes and modes[-1][1] in ("balance", "fault") and (
+                modes[-1][1] == "fault" or len(applied) > 250), 60)
+            assert up, modes[-3:]
+            if modes[-1][1] == "balance":
+                break
+            spin(lambda: reason["text"].startswith("fault"), 2.0)
+            assert any(why in reason["text"] for why in STARVED), f"a fault before the kill: {reason['text']}"
+            for op in ("reset", "start"):
+                fut = triggers[op].call_async(Trigger.Request())
+                assert spin(fut.done, 10.0) and fut.result().success, (op, fut.result())
+            assert spin(lambda: modes[-1][1] != "fault", 5.0), modes[-3:]
+        assert modes[-1][1] == "balance", modes[-3:]
         t_kill = time.monotonic()
         os.kill(pids["recorder"], signal.SIGKILL)
         assert spin(lambda: modes[-1][1] == "idle", 5.0), f"no stop after the recorder died: {modes[-3:]}"
