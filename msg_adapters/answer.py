@@ -20,7 +20,7 @@ subnormal number (below 1e-319 V). NaN and inf are left as they are: the
 supervisor faults on a non-finite answer whatever state it answers.
 
 Pure Python: no ROS import; :func:`state_tag` reads ``msg.header.stamp``
-of any JointState-like object.
+of any JointState-like object (:func:`msg_adapters.joint_state.stamp_to_ns`).
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ from __future__ import annotations
 import math
 import struct
 from typing import Any
+
+from .joint_state import stamp_to_ns
 
 __all__ = ["TAG_BITS", "carries", "stamp_tag", "state_tag", "tag_answer"]
 
@@ -50,8 +52,7 @@ def stamp_tag(stamp_ns: int) -> int:
 
 def state_tag(msg: Any) -> int:
     """The tag of a JointState's ``header.stamp``."""
-    stamp = msg.header.stamp
-    return stamp_tag(int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec))
+    return stamp_tag(stamp_to_ns(msg.header.stamp))
 
 
 def _bits(u: float) -> int:

@@ -11,7 +11,7 @@ from sip_control.faults.session import Session, clean_exits, tracebacks
 from sip_control.faults.settings import BOUND, LOSS_BOUND
 from sip_control.supervisor import FAULT
 
-__all__ = ["faulted", "motor_zero", "rogue_applied", "collector", "finish"]
+__all__ = ["ZERO_V", "faulted", "motor_zero", "rogue_applied", "collector", "finish"]
 
 
 #: States the bag may lack for the plant's stop alone (see the group checks).

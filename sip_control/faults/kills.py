@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sip_control.faults.common import collector, faulted, finish, motor_zero
+from sip_control.faults.common import ZERO_V, collector, faulted, finish, motor_zero
 from sip_control.faults.results import Result, missing_states
 from sip_control.faults.session import Session
 from sip_control.faults.settings import BOUND, LOSS_BOUND, Settings
@@ -48,9 +48,9 @@ def group_kills(workdir: Path, report: Callable[[Result], None], settings: Setti
         s.running()
         t0 = s.signal("supervisor", signal.SIGKILL)
         # 0 V at the motor by the plant's own stamps (its states' effort), not by this probe's receipt
-        p.wait(lambda: p.first_stamped_zero(t0) is not None and p.diag.get("sip/plant_sim", {}).get(
+        p.wait(lambda: p.first_stamped_zero(t0, ZERO_V) is not None and p.diag.get("sip/plant_sim", {}).get(
             "watchdog") == "True", BOUND)
-        tz = p.first_stamped_zero(t0)
+        tz = p.first_stamped_zero(t0, ZERO_V)
         wd = p.diag.get("sip/plant_sim", {}).get("watchdog") == "True"
         r = Result("supervisor killed (SIGKILL)", "plant watchdog holds 0 V",
                    None if tz is None else tz - t0, "commands after the kill", tz is not None and wd,

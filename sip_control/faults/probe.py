@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from msg_adapters.joint_state import MessageError, decode_joint_state
 from sip_control.supervisor import FAULT
 from sip_plant.model import motor_voltage
 from sip_plant.params import load_params
@@ -33,10 +34,7 @@ class Probe:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64, String
 
-        from msg_adapters.joint_state import MessageError, decode_joint_state
         from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
-
-        self._decode, self._bad_message = decode_joint_state, MessageError
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
@@ -90,8 +88,8 @@ class Probe:
         if list(m.name) == ["cart", "pendulum"] and stamp not in self.rogue_stamps and len(m.position) == 2:
             self.states.append((time.monotonic(), stamp * 1e-9, m.position[0]))
             try:
-                _, X, Fc = self._decode(m, allow_nonfinite=True)
-            except self._bad_message:
+                _, X, Fc = decode_joint_state(m, allow_nonfinite=True)
+            except MessageError:
                 return
             if math.isfinite(Fc) and math.isfinite(X[2]):
                 V = float(motor_voltage(X[2], Fc, self._p))
@@ -134,10 +132,11 @@ class Probe:
         """Receive time of the first exact 0 V at or after ``t0``."""
         return next((t for t, v in list(series) if t >= t0 and v == 0.0), None)
 
-    def first_stamped_zero(self, t0: float) -> float | None:
+    def first_stamped_zero(self, t0: float, zero: float) -> float | None:
         """The plant's stamp (as this probe's monotonic time) of its first state at or after ``t0`` that carries
-        0 V applied (its effort; see ``stamped_applied``): the time of 0 V at the motor by the plant's clock."""
-        return next((t for t, v, _ in list(self.stamped_applied) if t >= t0 and abs(v) <= 1e-9), None)
+        0 V applied, within ``zero`` (V) (its effort; see ``stamped_applied``): the time of 0 V at the motor by
+        the plant's clock."""
+        return next((t for t, v, _ in list(self.stamped_applied) if t >= t0 and abs(v) <= zero), None)
 
     @staticmethod
     def monotonic(wall: float) -> float:

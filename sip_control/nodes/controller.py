@@ -74,10 +74,12 @@ class ControllerNode(Node):
     with ``min_subscribers`` subscriptions (the supervisor, and the recorder
     when there is one; :func:`subscribe_when_matched`): the plant starts when
     it sees the controllers' subscriptions, and by then their answers reach
-    the supervisor. Each answer carries a tag of its state's stamp in its
-    lowest bits (:mod:`msg_adapters.answer`): the supervisor forwards only
-    an answer tagged with the state it pairs it with. Without it the first answer of a run was now and then
+    the supervisor. Without it the first answer of a run was now and then
     lost (the supervisor's reader not yet matched), which stalls lockstep.
+
+    Each answer carries a tag of its state's stamp in its lowest bits
+    (:mod:`msg_adapters.answer`): the supervisor forwards only an answer
+    tagged with the state it pairs it with.
     """
 
     def serve(self, law: Tunable[Any], topic: str) -> None:
