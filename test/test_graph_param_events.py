@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -22,7 +23,8 @@ def _sip(env: dict, *args: str) -> subprocess.CompletedProcess:
 @pytest.mark.slow
 def test_two_live_gain_changes_are_listed_by_sip_analyze(ros_env, tmp_path):
     bag = tmp_path / "bag"
-    proc = launch(ros_env, tmp_path, "--duration", "14", "--bag", str(bag))
+    # ended by Ctrl-C after the second change: a fixed --duration ran out before it on a loaded machine
+    proc = launch(ros_env, tmp_path, "--duration", "300", "--bag", str(bag))
     deadline = time.monotonic() + 60
     n = 0
     while n < 500 and time.monotonic() < deadline:  # a second of balance recorded (the bag is readable as written)
@@ -36,6 +38,7 @@ def test_two_live_gain_changes_are_listed_by_sip_analyze(ros_env, tmp_path):
         r = _sip(ros_env, "param", "set", "/stabilizer", "R", value)
         assert r.returncode == 0, r.stdout + r.stderr
         time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
     finish(proc, tmp_path, timeout=90)
     run = read_run(bag)
     changes = [(c.node, c.name, c.value) for c in run.param_changes]
