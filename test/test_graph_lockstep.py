@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from graph_run import finish, launch
 
+from msg_adapters.answer import stamp_tag, tag_answer
 from msg_adapters.bag import read_run, topic_counts
+from msg_adapters.joint_state import sec_to_stamp, stamp_to_ns
 from sip_control.stabilizers import make_stabilizer
 from sip_plant.integrate import simulate
 from sip_plant.params import load_amplifier, load_friction, load_limits, load_params
@@ -26,6 +28,18 @@ DURATION = 10.0
 RATE = 500.0
 
 
+def tagged(law):
+    """``law`` answering the k-th state as the stabilizer node does: with the tag of its stamp k / RATE.
+
+    The tag moves each voltage by up to 2**-36 of it (``msg_adapters.answer``); without it in the reference,
+    the two runs part by about 1e-9 V after some seconds, more or less by the tags' luck."""
+    k = iter(range(10**9))
+
+    def answer(X):
+        return tag_answer(float(law(X)), stamp_tag(stamp_to_ns(sec_to_stamp(next(k) / RATE))))
+    return answer
+
+
 @pytest.mark.slow
 def test_lockstep_graph_equals_simulation(ros_env, tmp_path):
     bag = tmp_path / "bag"
@@ -35,7 +49,7 @@ def test_lockstep_graph_equals_simulation(ros_env, tmp_path):
 
     p, limits = load_params(), load_limits()
     # the plant node takes its dry friction and the amplifier's delay from the config, as here
-    ref = simulate(make_stabilizer("lqr", p, [800.0, 150.0, 1.0, 1.0], 0.1), [0.0, ALPHA0, 0.0, 0.0],
+    ref = simulate(tagged(make_stabilizer("lqr", p, [800.0, 150.0, 1.0, 1.0], 0.1)), [0.0, ALPHA0, 0.0, 0.0],
                    DURATION, p, dt=1e-3, control_period=1.0 / RATE, limits=limits,
                    friction=load_friction(), delay_samples=load_amplifier().delay_samples)
     run = read_run(bag)
