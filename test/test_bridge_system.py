@@ -9,10 +9,12 @@ The loop runs at 500 Hz; the supervisor's stale-state timeout (and the
 bridge's) is 0.25 s instead of 0.05 s (0.1 s) and its controller timeout 1 s:
 the emulator is a Python process sharing a loaded two-core machine with the
 nodes, and its state frames then come with gaps longer than a real board's.
-For the same reason the emulator runs at a higher priority (``--nice -10``,
-where permitted: a real board does not share the host's processor), and the
-nodes of the loop a little above the machine's other work (nice -5), as a
-control loop on a real host would.
+For the same reason the emulator runs under SCHED_FIFO above the loop's nodes
+(``--rt-priority``, where permitted: a real board does not share the host's
+processors; ``sip launch`` runs the nodes under SCHED_FIFO, which starved an
+emulator at normal scheduling into stale-state faults), and the nodes started
+here by hand a little above the machine's other work (nice -5), as a control
+loop on a real host would.
 """
 
 from __future__ import annotations
@@ -28,10 +30,12 @@ import numpy as np
 import pytest
 from graph_run import REPO, node_process
 
+from sip_control.defaults import RT_PRIORITY
 from sip_plant.envelope import TIMEOUT
 
 PARAMS = str(REPO / "config" / "sip.yaml")
 RATE = 500.0  # Hz
+BOARD_PRIORITY = RT_PRIORITY + 5  # the emulated board, above the loop's nodes
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.realtime]
 
@@ -98,7 +102,8 @@ def _start(ros_env, tmp_path, alpha0_deg: float = 3.0):
     link = str(tmp_path / "board")
     emu = subprocess.Popen(
         [sys.executable, "-m", "sip_control.cli", "emulate", "--port-link", link, "--alpha0", f"{alpha0_deg}deg",
-         "--hold", "1000", "--record", str(tmp_path / "emulator.npz"), "--log-period", "0", "--nice", "-10"],
+         "--hold", "1000", "--record", str(tmp_path / "emulator.npz"), "--log-period", "0",
+         "--rt-priority", str(BOARD_PRIORITY)],
         cwd=REPO, env={**ros_env, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True,
     )
@@ -262,7 +267,8 @@ def test_swings_up_through_the_bridge_and_the_bag_analyses_like_a_simulated_run(
     env = {**ros_env, "PYTHONPATH": str(REPO)}
     emu = subprocess.Popen(
         [sys.executable, "-m", "sip_control.cli", "emulate", "--port-link", link, "--alpha0", "180deg",
-         "--record", str(tmp_path / "emulator.npz"), "--log-period", "0", "--nice", "-10"],
+         "--record", str(tmp_path / "emulator.npz"), "--log-period", "0",
+         "--rt-priority", str(BOARD_PRIORITY)],
         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         line = emu.stdout.readline()

@@ -63,6 +63,7 @@ def refused(cli, argv: list[str], named: str) -> str:
     ["emulate", "--duration", "-1"],
     ["emulate", "--hold", "-2"],
     ["emulate", "--delay", "-1ms"],
+    ["emulate", "--rt-priority", "100"],
     ["soak", "--duration", "0"],
     ["soak", "--interval", "-3"],
     ["bench-bridge", "--duration", "0"],

@@ -198,7 +198,7 @@ def add_initial_state(parser: argparse.ArgumentParser, default: Sequence[float])
     )
 
 
-def _priority(text: str) -> int:
+def rt_priority_type(text: str) -> int:
     """An argparse ``type=`` for a SCHED_FIFO priority: 0 (off) or 1..99."""
     try:
         n = int(text)
@@ -212,7 +212,7 @@ def _priority(text: str) -> int:
 def add_rt_priority(parser: argparse.ArgumentParser) -> None:
     """``--rt-priority N``: SCHED_FIFO for the loop's nodes (plant, controllers, supervisor) and the recorder one
     below, refused out of 0..99."""
-    parser.add_argument("--rt-priority", type=_priority, default=RT_PRIORITY, metavar="N",
+    parser.add_argument("--rt-priority", type=rt_priority_type, default=RT_PRIORITY, metavar="N",
                         help="run the loop's nodes (plant, controllers, supervisor) under SCHED_FIFO at priority "
                              "N and the recorder at N-1 (1-99; needs root, CAP_SYS_NICE or an rtprio limit: "
                              f"README); 0 = normal scheduling (default {RT_PRIORITY}, in real time)")

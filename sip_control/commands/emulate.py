@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 from sip_control.commands._stabilizer_args import add_params_argument
-from sip_control.commands._units import quantity
-from sip_control.defaults import INITIAL_STATE_BOUNDS
+from sip_control.commands._units import quantity, rt_priority_type
+from sip_control.defaults import INITIAL_STATE_BOUNDS, RT_PRIORITY
 
 HELP = "emulate the cart's controller board on a pseudo-terminal (for plant_bridge without hardware)"
 
@@ -41,6 +41,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nice", type=int, default=0, metavar="N",
                    help="change the process priority by N (negative: ahead of the host's processes, as a "
                         "real board is; needs the privilege; default 0)")
+    p.add_argument("--rt-priority", type=rt_priority_type, default=0, metavar="N",
+                   help="run the board under SCHED_FIFO at priority N (1-99), above the loop's nodes "
+                        f"(sip launch runs them at {RT_PRIORITY}), as a real board does not share the host's "
+                        "processors; needs the privilege; 0 = normal scheduling (default)")
     f = p.add_argument_group("fault injection")
     f.add_argument("--drop", type=probability, default=0.0, metavar="P",
                    help="drop each state frame with probability P (default 0)")
@@ -117,6 +121,12 @@ def run(args: argparse.Namespace) -> int:
         except OSError as e:
             print(f"sip emulate: warning: cannot change the priority by {args.nice}: {e}; running at normal priority",
                   file=sys.stderr)
+    if args.rt_priority:
+        try:  # before the device's thread starts: it inherits the policy
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+        except OSError as e:
+            print(f"sip emulate: warning: SCHED_FIFO {args.rt_priority} not permitted ({e}); running at normal "
+                  "scheduling", file=sys.stderr)
     stop = threading.Event()
 
     def toggle_silent(*_: object) -> None:
