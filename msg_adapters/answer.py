@@ -29,9 +29,11 @@ import math
 import struct
 from typing import Any
 
+import numpy as np
+
 from .joint_state import stamp_to_ns
 
-__all__ = ["TAG_BITS", "carries", "stamp_tag", "state_tag", "tag_answer"]
+__all__ = ["TAG_BITS", "carries", "stamp_tag", "stamp_tags", "state_tag", "tag_answer", "value_tags"]
 
 #: Bits of the significand that carry the tag.
 TAG_BITS = 16
@@ -48,6 +50,19 @@ def stamp_tag(stamp_ns: int) -> int:
     z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _U64
     z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _U64
     return (z ^ (z >> 31)) >> (64 - TAG_BITS)
+
+
+def stamp_tags(stamp_ns: np.ndarray) -> np.ndarray:
+    """:func:`stamp_tag` of every stamp of an array (int64 ns), vectorized (uint64 wraps as the ``& _U64`` does)."""
+    z = np.asarray(stamp_ns, dtype=np.int64).astype(np.uint64) + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return (z ^ (z >> np.uint64(31))) >> np.uint64(64 - TAG_BITS)
+
+
+def value_tags(values: np.ndarray) -> np.ndarray:
+    """The lowest ``TAG_BITS`` significand bits of every float64 of an array (uint64): what :func:`carries` reads."""
+    return np.ascontiguousarray(values, dtype=np.float64).view(np.uint64) & np.uint64(_MASK)
 
 
 def state_tag(msg: Any) -> int:

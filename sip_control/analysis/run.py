@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sip_control.analysis.pairing import PairingAudit, audit_answers
 from sip_plant.model import pendulum_energy, wrap_angle
 from sip_plant.params import PlantParams
 
@@ -40,10 +41,11 @@ __all__ = [
     "window_metrics",
     "swingup_metrics",
     "analyze_run",
+    "answer_audits",
 ]
 
 STATE_NAMES = ("x", "alpha", "xdot", "alphadot")
-SWING_UP, BALANCE, FAULT = "swing_up", "balance", "fault"
+SWING_UP, BALANCE, FAULT, HOMING = "swing_up", "balance", "fault", "homing"
 
 
 def normalize_mode(mode: str) -> str:
@@ -311,6 +313,7 @@ class RunReport:
     t_start: float = 0.0
     disturbances: list[tuple[float, float]] = field(default_factory=list)
     param_changes: list[dict[str, Any]] = field(default_factory=list)
+    pairing: list[PairingAudit] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready, SI units; times relative to the first state (s)."""
@@ -335,6 +338,7 @@ class RunReport:
             "faults": [{**f, "t": rel(f["t"])} for f in self.faults],
             "disturbances": [{"t": rel(t), "value": v} for t, v in self.disturbances],
             "param_changes": [{**c, "t": rel(c["t"])} for c in self.param_changes],
+            "pairing": [{**asdict(a), "lags": {str(d): n for d, n in a.lags.items()}} for a in self.pairing],
             "counts": self.counts,
             "undecodable": self.undecodable,
             "storage": self.storage,
@@ -387,12 +391,40 @@ class RunReport:
             lines += [f"  {f['t'] - s:.3f} s  {f['name']}: {f['message']}" for f in self.faults]
         else:
             lines.append("faults: none")
+        if self.pairing:
+            lines.append("answers (the tag of the state each carries, docs/nodes.md \"Pairing\"):")
+            lines += [f"  {a.format_line()}" for a in self.pairing]
         lines.append(
             f"bag: {self.storage}{' (recovered)' if self.recovered else ''}, "
             + ", ".join(f"{t} {n}" for t, n in sorted(self.counts.items()))
         )
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)
+
+
+def answer_audits(run: Any, run_phases: list[Phase], voltage_limit: float) -> list[PairingAudit]:
+    """:func:`sip_control.analysis.pairing.audit_answers` of the controllers' topics and of ``/sip/voltage``.
+
+    On ``/sip/voltage`` the supervisor's own values are exact zeros, values at ``voltage_limit`` (clamped)
+    and the commands of homing phases. Empty for a bag without state stamps or without answers.
+    """
+    stamps, recv = getattr(run, "stamp_ns", None), getattr(run, "recv_ns", None)
+    if stamps is None or len(stamps) != len(run.t) or recv is None:
+        return []
+    out = []
+    for topic, series in (("/sip/stabilizer/voltage", run.stabilizer), ("/sip/swingup/voltage", run.swingup),
+                          ("/sip/voltage", run.command)):
+        if not len(series):
+            continue
+        own = None
+        if topic == "/sip/voltage":
+            v = series.value
+            own = (v == 0.0) | (np.abs(v) >= voltage_limit)
+            for q in run_phases:
+                if q.mode == HOMING:
+                    own |= (series.t >= q.t0) & (series.t < q.t1)
+        out.append(audit_answers(topic, series.value, series.recv_ns, stamps, recv, own))
+    return out
 
 
 def analyze_run(
@@ -426,10 +458,11 @@ def analyze_run(
     if not sel.any():
         raise ValueError(f"window {window!r} ({t0 - t[0]:.3f} s to {t1 - t[0]:.3f} s) holds no state")
     Vm = run.Vm()
-    if track is None:
-        from sip_plant.params import load_limits
+    from sip_plant.params import load_limits
 
-        track = load_limits().track
+    limits = load_limits()
+    if track is None:
+        track = limits.track
     metrics = window_metrics(t[sel], X[sel], Vm[sel], track)
     faults = [{"t": f.t, "name": f.name, "message": f.message} for f in run.faults]
     for q in ph:
@@ -451,4 +484,5 @@ def analyze_run(
         disturbances=[(float(a), float(b)) for a, b in zip(run.disturbance.t, run.disturbance.value, strict=True)],
         param_changes=[{"t": c.t, "node": c.node, "name": c.name, "value": c.value}
                        for c in getattr(run, "param_changes", [])],
+        pairing=answer_audits(run, ph, limits.voltage),
     )
