@@ -292,6 +292,49 @@ def test_a_node_whose_teardown_hangs_exits_within_the_bound_with_its_stacks(ros_
     assert "in destroy_node" in r.stderr, r.stderr  # where it hung
 
 
+HOLDS_THE_LOCK_IN_TEARDOWN = HANGS_IN_TEARDOWN.replace(
+    "time.sleep(60)",
+    "import ctypes; ctypes.PyDLL(None).sleep(60)  # a C call that keeps the interpreter's lock, as rcl's did")
+
+
+@pytest.mark.ros
+def test_a_teardown_that_hangs_holding_the_interpreters_lock_is_cut_and_not_counted_as_a_failure(ros_env, tmp_path):
+    """The middleware's node destruction hung once holding the GIL (the bound's watcher could not run):
+    faulthandler ends the process with status 1 after the bound; the launcher reads the node's log, counts the
+    run's status (0) and says that the teardown was cut (``teardown_cut``)."""
+    from msg_adapters.ros.runtime import TEARDOWN_LIMIT
+    from sip_control.graph.process import Graph
+
+    code = f"import sys; sys.path.insert(0, {str(REPO)!r})\n" + HOLDS_THE_LOCK_IN_TEARDOWN
+    t0 = time.monotonic()
+    graph = Graph({"hang": [sys.executable, "-c", code]}, str(tmp_path))
+    while not graph.exited() and time.monotonic() - t0 < 60:
+        time.sleep(0.1)
+    assert graph.procs["hang"].returncode == 1  # faulthandler's exit
+    assert time.monotonic() - t0 < 30
+    log = (tmp_path / "hang.log").read_text()
+    assert "Timeout (" in log and " in destroy_node" in log and "teardown: not over" not in log, log
+    assert graph.exited() == {"hang": 0} and graph.cut_teardowns == {"hang"}
+    assert graph.stop() == {"hang": 0}
+    assert TEARDOWN_LIMIT < 30
+
+
+def test_teardown_cut_is_only_a_hang_in_the_teardowns_calls_after_a_clean_run():
+    from sip_control.graph.process import teardown_cut
+
+    stack = ('Timeout (0:00:03)!\nThread 0x00007f05 (most recent call first):\n'
+             '  File "/x/rclpy/node.py", line 1965 in {f}\n'
+             '  File "/x/msg_adapters/ros/runtime.py", line 162 in spin_node\n'
+             '  File "/x/sip_plant/nodes/plant_sim.py", line 496 in main\n')
+    assert teardown_cut("run over\n" + stack.format(f="destroy_node"))
+    assert teardown_cut(stack.format(f="try_shutdown"))
+    assert teardown_cut("teardown: not over after 2 s (the middleware's destruction of the node hangs)")
+    assert not teardown_cut(stack.format(f="close"))  # the node's own close (the recorder's bag): not forgiven
+    assert not teardown_cut("Traceback (most recent call last):\n  x\nValueError\n" + stack.format(f="destroy_node"))
+    assert not teardown_cut("Timeout (0:00:03)!\n  File \"/x/y.py\", line 3 in on_state\n")
+    assert not teardown_cut("")
+
+
 def test_loop_nodes_under_sched_fifo_start_two_at_once():
     """``--rt-priority``: two loop nodes build their stabilizers at once under SCHED_FIFO on this machine.
 

@@ -192,6 +192,8 @@ def finish(s: Session, out: list[Result], exits: dict[str, int], report: Callabl
     """The group's common checks: exits, tracebacks, the bag against what was published."""
     logs = s.logs()
     bad = clean_exits(exits, s.killed)
+    # a teardown that hung in the middleware after a clean run (sip_control.graph.process.teardown_cut): said
+    cut = [f"{n}: teardown cut short (the middleware hung after the run)" for n in sorted(s.graph.cut_teardowns)]
     tb = tracebacks(logs)
     sup = "\n".join(v for k, v in logs.items() if k.startswith("supervisor"))
     if s.bag.exists():
@@ -214,7 +216,7 @@ def finish(s: Session, out: list[Result], exits: dict[str, int], report: Callabl
             r.lost = lost
     r = Result(f"group {out[0].group if out else '?'}: exits, logs, bag", "clean exits, no traceback", None, lost,
                not bad and not tb and bag_ok and (FAULT in sup or not any(x.safe for x in out)),
-               "; ".join(bad + [f"traceback in {n}" for n in tb]) or "clean")
+               "; ".join(bad + [f"traceback in {n}" for n in tb] + cut) or "clean")
     r.group = out[0].group if out else ""
     out.append(r)
     report(r)

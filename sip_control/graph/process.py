@@ -21,7 +21,27 @@ from pathlib import Path
 from sip_control.defaults import TIMEOUT
 from sip_control.graph.spec import LOOP, GraphOptions, commands, graph_env
 
-__all__ = ["Graph", "priority_fn", "run_graph"]
+__all__ = ["Graph", "priority_fn", "run_graph", "teardown_cut"]
+
+#: Frames of :func:`msg_adapters.ros.runtime.spin_node`'s teardown in which the middleware has been seen to hang.
+_TEARDOWN_CALLS = ("destroy_node", "try_shutdown", "shutdown")
+
+
+def teardown_cut(log: str) -> bool:
+    """Whether a node's log shows its teardown cut short by the bound of :mod:`msg_adapters.ros.runtime`.
+
+    The run was over (no traceback) and the middleware's destruction of the node hung: either the
+    bound's watcher said so (the node then exits with its run's status), or, the hang holding the
+    interpreter's lock, ``faulthandler`` printed the stacks after its ``Timeout (...)!`` header, the main
+    thread in one of the teardown's calls from ``spin_node``, and ended the process with status 1.
+    """
+    if "Traceback" in log:
+        return False
+    if "teardown: not over after" in log:
+        return True
+    i = log.rfind("Timeout (")
+    tail = log[i:] if i >= 0 else ""
+    return "in spin_node\n" in tail and any(f" in {f}\n" in tail for f in _TEARDOWN_CALLS)
 
 
 def _fifo(priority: int):
@@ -83,6 +103,7 @@ class Graph:
         refused = []
         self._logs = []
         self._log_paths: dict[str, Path] = {}
+        self.cut_teardowns: set[str] = set()   # nodes whose teardown hung and was cut short (see status)
         for name, argv in argvs.items():
             out = None
             if log_dir:
@@ -101,8 +122,19 @@ class Graph:
                   "--rt-priority 0 chooses normal scheduling)", file=sys.stderr)
 
     def exited(self) -> dict[str, int]:
-        """The nodes that have exited, with their status."""
-        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+        """The nodes that have exited, with their status (a cut teardown's 1 counts as 0: :meth:`status`)."""
+        return {n: self.status(n) for n, p in self.procs.items() if p.poll() is not None}
+
+    def status(self, name: str) -> int:
+        """The exit status of node ``name``; 0 for a 1 from faulthandler after a clean run whose teardown hung
+        in the middleware (:func:`teardown_cut`; the node is then in :attr:`cut_teardowns`)."""
+        code = self.procs[name].returncode
+        if code == 1 and name in self._log_paths:
+            with contextlib.suppress(OSError):
+                if teardown_cut(self._log_paths[name].read_text(errors="replace")):
+                    self.cut_teardowns.add(name)
+                    return 0
+        return code
 
     def stop(self, timeout: float = 5.0) -> dict[str, int]:
         """Stop every node (recorder last): SIGINT, then SIGTERM, then SIGUSR1 and SIGKILL.
@@ -134,7 +166,9 @@ class Graph:
                     time.sleep(0.05)
         for fh in self._logs:
             fh.close()
-        exits = {n: p.wait() for n, p in self.procs.items()}
+        for p in self.procs.values():
+            p.wait()
+        exits = {n: self.status(n) for n in self.procs}
         self._report_cut_teardowns()
         return exits
 
@@ -143,7 +177,7 @@ class Graph:
         said here too, where the user sees it."""
         for n, path in self._log_paths.items():
             with contextlib.suppress(OSError):
-                if "teardown: not over after" in path.read_text(errors="replace"):
+                if n in self.cut_teardowns or teardown_cut(path.read_text(errors="replace")):
                     print(f"sip launch: {n}: its teardown hung in the middleware and was cut short "
                           f"(stacks in {path})", file=sys.stderr)
 
