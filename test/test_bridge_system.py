@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -286,6 +287,8 @@ def test_swings_up_through_the_bridge_and_the_bag_analyses_like_a_simulated_run(
                          capture_output=True, text=True, timeout=120)
     assert rep.returncode == 0, rep.stderr
     assert "caught after" in rep.stdout and "faults: none" in rep.stdout, rep.stdout
+    # every command the bridge was sent answers a recorded state, or is the supervisor's own (0 V, clamped)
+    assert re.search(r"^  /sip/voltage: \d+ messages: .*, 0 no recorded state$", rep.stdout, re.M), rep.stdout
     # the end of the bridge's run: "finished" on /diagnostics, the supervisor idle (not a stale-state fault)
     assert "the plant finished its run: idle" in (tmp_path / "logs" / "supervisor.log").read_text(), logs
     modes = [m for m in rep.stdout.splitlines() if m.startswith("modes:")][0]

@@ -17,6 +17,7 @@ from graph_run import finish, launch
 from msg_adapters.answer import stamp_tag, tag_answer
 from msg_adapters.bag import read_run, topic_counts
 from msg_adapters.joint_state import sec_to_stamp, stamp_to_ns
+from sip_control.analysis import analyze_run
 from sip_control.stabilizers import make_stabilizer
 from sip_plant.integrate import simulate
 from sip_plant.params import load_amplifier, load_friction, load_limits, load_params
@@ -68,5 +69,9 @@ def test_lockstep_graph_equals_simulation(ros_env, tmp_path):
     np.testing.assert_allclose(run.applied.value, ref.Vm, rtol=0, atol=1e-9)
     assert [m for _, m in run.modes] == ["idle", "balance", "idle"]  # idle: the plant finished
     assert not run.faults
+    # from the bag alone: every answer carries the tag of a recorded state, every command is one of them
+    audits = {a.topic: a for a in analyze_run(run, "all").pairing}
+    assert audits["/sip/stabilizer/voltage"].newest + audits["/sip/stabilizer/voltage"].other == K, audits
+    assert audits["/sip/voltage"].none == 0 and audits["/sip/voltage"].messages == K, audits
     # it did stabilize: the trajectory is not trivially equal
     assert abs(ref.X[-1, 1]) < math.radians(0.5) < ALPHA0
