@@ -95,8 +95,8 @@ def run(args: argparse.Namespace) -> int:
     old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     fast = args.timeout is not None
     s = Session(work, [0.0, 0.02, 0.0, 0.0], record=True, duration=args.duration, fast=fast,
-                settings=Settings(rate=args.rate, **({"timeout": args.timeout} if fast else {})),
-                rt_priority=args.rt_priority)
+                settings=Settings(rate=args.rate, rt_priority=args.rt_priority,
+                                  **({"timeout": args.timeout} if fast else {})))
     p = s.probe
     sent = 0
     rss0: dict[str, float] = {}

@@ -50,15 +50,13 @@ class Session:
     fast : bool
         Apply :func:`~sip_control.faults.settings.timeouts` (else the nodes' own).
     settings : Settings, optional
-        The detection timeout of the nodes and the plant's sample rate (default: the defaults).
-    rt_priority : int, optional
-        SCHED_FIFO priority of the loop's nodes (0: normal scheduling), as ``sip launch --rt-priority``
-        (default: the settings').
+        The detection timeout of the nodes, the plant's sample rate and the loop's SCHED_FIFO priority
+        (default: the defaults).
     """
 
     def __init__(self, workdir: Path, initial_state: list[float], params: dict[str, dict[str, Any]] | None = None,
                  record: bool = True, duration: float = 0.0, fast: bool = True,
-                 settings: Settings | None = None, rt_priority: int | None = None) -> None:
+                 settings: Settings | None = None) -> None:
         from sip_control.graph.spec import GraphOptions, commands, ros_args
 
         self.settings = settings or Settings()
@@ -85,7 +83,7 @@ class Session:
         self.probe = Probe()
         from sip_control.graph.process import Graph
 
-        self.rt_priority = self.settings.rt_priority if rt_priority is None else rt_priority
+        self.rt_priority = self.settings.rt_priority
         self.graph = Graph(self.argvs, str(self.dir / "logs"), rt_priority=self.rt_priority)
 
     @property
