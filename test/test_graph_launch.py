@@ -202,6 +202,11 @@ def test_realtime_launch_interrupted_shuts_down_cleanly(ros_env, tmp_path):
     assert len(run.t) > 500  # about 3 s at 500 Hz
     assert run.counts["/sip/voltage"] > 0  # how many in time is what sip bench-loop measures
     assert "balance" in [m for _, m in run.modes]  # (a fault on an overloaded machine is possible)
+    # the plant never runs ahead of the wall clock: no state reached the recorder before its stamp, the time its
+    # sample was due (one clock, the host's; 0.1 ms for the reading of it). A timer's catch-up ticks after a
+    # stall once each integrated a period not yet due: states arrived up to 1.2 ms before their stamps
+    lead = (run.stamp_ns - run.recv_ns) * 1e-9
+    assert lead.max() < 1e-4, f"a state received {lead.max() * 1e3:.3f} ms before its stamp"
 
 
 def test_launch_reports_a_broken_params_file(tmp_path):

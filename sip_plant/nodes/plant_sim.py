@@ -72,10 +72,11 @@ Real time: a wall-clock timer at ``rate``; at each tick the plant integrates
 one sample period with the last command received (held) and publishes the
 new state, stamped with the time its sample was due (the ROS clock at the
 first state plus ``k`` periods, :meth:`PlantSimNode.sample_stamp`), so that
-two stamps differ by exactly the plant time between them. Plant time keeps up with wall time:
-a late tick integrates every period due, all with the held command (one applied
-voltage each: the amplifier's delay counts periods), and publishes the state
-once (``missed_samples`` counts the periods that had no state of their own).
+two stamps differ by exactly the plant time between them. Plant time keeps up with
+wall time, never ahead (a tick with no period due does nothing): a late
+tick integrates every period due, all with the held command (one applied voltage
+each: the amplifier's delay counts periods), and publishes the state once
+(``missed_samples`` counts the periods that had no state of their own).
 A step with no command since the previous tick is a *stale step*; the latency
 is the wall time from publishing a state to the next command.
 
@@ -363,8 +364,8 @@ class PlantSimNode(PlantGuard, Node):
     def realtime_tick(self) -> None:
         """One wall-clock tick: integrate every period due since the start (plant time tracks wall time).
 
-        A late tick (the process was not scheduled in time) integrates the
-        missed periods too, with the held command; they count as stale steps.
+        A late tick (the process was not scheduled in time) integrates the missed periods too,
+        with the held command (stale steps); a tick with none due does nothing (see Clocks).
         """
         if self.stall_watch is not None:
             self.stall_watch.tick()
@@ -374,8 +375,9 @@ class PlantSimNode(PlantGuard, Node):
             self.finish()
             return
         now = time.monotonic()
-        due = int((now - self._t0) / self.period) - self.k
-        periods = max(1, due)
+        periods = int((now - self._t0) / self.period) - self.k   # the periods due
+        if periods < 1:
+            return  # none due (a catch-up tick of the timer after a stall): the plant never runs ahead
         if (periods - 1) * self.period > self.env.hold_limit:
             # the loop stood still: commands queued meanwhile (old answers, arriving over the next milliseconds)
             self.env.stalled(now, max(2 * self.period, self.env.hold_limit))
@@ -402,8 +404,7 @@ class PlantSimNode(PlantGuard, Node):
                 self._t0 = time.monotonic()  # real time: sample k is due k periods after
                 self.publish_state()
                 if self.mode == "realtime":
-                    self.tick_timer.reset()
-                # (logged after the timer runs: a log line can take a while on a loaded machine)
+                    self.tick_timer.reset()  # before the log line, which can take a while on a loaded machine
                 self.get_logger().info(f"graph connected, first state published; {self.waiter.describe()}")
             return
         if self.mode == "lockstep" and now - self._wait_since > self.lock_timeout:
@@ -468,7 +469,6 @@ class PlantSimNode(PlantGuard, Node):
         if self.stats_file:
             with open(self.stats_file, "w") as fh:
                 json.dump(s, fh, indent=1)
-
 
     def on_set(self, params: list[Parameter]) -> SetParametersResult:
         """Validate a change of ``disturbance_kind`` (the one live parameter); apply it or refuse with the reason.
