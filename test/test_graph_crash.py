@@ -47,11 +47,15 @@ def test_a_killed_recorder_stops_the_cart_and_the_graph_runs_on(ros_env, tmp_pat
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, String
     from std_srvs.srv import Trigger
 
+    from msg_adapters.joint_state import MessageError, decode_joint_state
     from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
     from sip_control.faults.session import STARVED
+    from sip_plant.model import motor_voltage
+    from sip_plant.params import load_params
 
     bag = tmp_path / "bag"
     # the probe joins before the graph starts: a reader joining the plant's topics while the loop runs can
@@ -67,6 +71,19 @@ def test_a_killed_recorder_stops_the_cart_and_the_graph_runs_on(ros_env, tmp_pat
     node.create_subscription(String, "/sip/mode", lambda m: modes.append((time.monotonic(), m.data)), LATCHED_QOS)
     node.create_subscription(Float64, "/sip/applied_voltage", lambda m: applied.append((time.monotonic(), m.data)),
                              CONTROL_QOS)
+    # what reached the motor by the plant's own clock: each state's effort is the force of the voltage applied in
+    # the period it ends ((2.32)), stamped by the plant (the probe's receive times lag under load)
+    p = load_params()
+    stamped: list[tuple[float, float]] = []   # (stamp as this process's monotonic time, V applied)
+
+    def on_state(m: JointState) -> None:
+        try:
+            _, X, Fc = decode_joint_state(m)
+        except MessageError:
+            return
+        wall = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        stamped.append((wall - (time.time() - time.monotonic()), float(motor_voltage(X[2], Fc, p))))
+    node.create_subscription(JointState, "/sip/joint_states", on_state, CONTROL_QOS)
     reason = {"text": ""}   # the supervisor's last reason
     node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: reason.update(
         text=next((s.message for s in m.status if s.name == "sip/supervisor"), reason["text"])), DIAGNOSTICS_QOS)
@@ -104,9 +121,15 @@ def test_a_killed_recorder_stops_the_cart_and_the_graph_runs_on(ros_env, tmp_pat
         t_idle = next(t for t, m in modes if t > t_kill and m == "idle")
         spin(lambda: False, 1.0)
         assert proc.poll() is None, "the graph was torn down when the recorder died"
-        late = [v for t, v in applied if t > t_idle + 0.1]
+        # every period the plant ended more than 0.1 s after this probe saw the stop (the supervisor stopped
+        # before that) was driven at 0 V
+        late = [v for t, v in stamped if t > t_idle + 0.1]
         assert len(late) > 100, "the plant did not run on"
-        assert all(v == 0.0 for v in late), f"driven after the stop: {max(abs(v) for v in late)} V"
+        assert all(abs(v) <= 1e-9 for v in late), f"driven after the stop: {max(abs(v) for v in late)} V"
+    except BaseException:
+        proc.send_signal(signal.SIGINT)  # no graph left running into the next test (the same domain)
+        finish_any(proc, timeout=30)
+        raise
     finally:
         ex.shutdown()
         node.destroy_node()

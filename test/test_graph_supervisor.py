@@ -23,6 +23,7 @@ from std_srvs.srv import Trigger
 
 from msg_adapters.diagnostics import status_values
 from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
+from sip_control.graph.process import teardown_cut
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -105,7 +106,10 @@ def _stop(procs: dict) -> None:
         except subprocess.TimeoutExpired:
             p.kill()
             rc = None
-        assert rc == 0, f"{name}: exit {rc}\n{p.stderr.read()[-2000:]}"
+        err = p.stderr.read()
+        # a teardown cut short after a clean run (the middleware hung in destroy_node: status 1 from
+        # faulthandler) counts as the run's 0, as in sip launch (sip_control.graph.process.teardown_cut)
+        assert rc == 0 or (rc == 1 and teardown_cut(err)), f"{name}: exit {rc}\n{err[-2000:]}"
 
 
 @pytest.mark.realtime
