@@ -71,7 +71,9 @@ def motor_zero(s: Session, r: Result, t_from: float | None, t_to: float | None =
     the safe state. Before the first 0 V sample, only commands the supervisor sent before its first 0 V
     after the injection are allowed (in flight: in the plant's queue, and the amplifier's
     ``amplifier.delay_samples`` of ``config/sip.yaml``), and at most as many as the plant applies in the
-    scenario's bound on the time to a safe state (``r.bound``, in plant samples) plus that delay; from the
+    larger of the scenario's bound on the time to a safe state (``r.bound``) and the plant's hold limit
+    (``min(max_command_age, command_timeout)``: how long it applies its last command while none newer comes),
+    in plant samples, plus that delay; from the
     first 0 V on, every sample is 0 V (or the plant's own brake toward the centre beyond its soft limit)."""
     p = s.probe
     if t_from is None:
@@ -89,10 +91,14 @@ def motor_zero(s: Session, r: Result, t_from: float | None, t_to: float | None =
     before = {_close(min(max(v, -lim), lim)) for i, (t, v) in enumerate(sent)
               if (i < z if z is not None else t <= t_from) and math.isfinite(v)}
     delay = _amplifier_delay()
+    env = _envelope()
+    # the plant holds its last command while no newer one arrives, at most the envelope's hold limit (its reader
+    # can stand still for that long when a second writer joins the topic): min(max_command_age, command_timeout)
+    hold = min(env.max_command_age, s.settings.timeout, 0.2)
     first_zero = next((i for i, (_, v, _) in enumerate(app) if abs(v) <= ZERO_V), len(app))
     flight = [v for _, v, _ in app[:first_zero] if _close(v) in before]
-    allowed = delay + math.ceil((r.bound if r.bound is not None else 2 * s.settings.period) / s.settings.period)
-    env = _envelope()
+    allowed = delay + math.ceil(max(r.bound if r.bound is not None else 2 * s.settings.period, hold)
+                                / s.settings.period)
     nonzero = [(t, v, _envelope_brake(env, x, v)) for i, (t, v, x) in enumerate(app)
                if abs(v) > ZERO_V and not (i < first_zero and _close(v) in before)]
     braked = [v for _, v, brake in nonzero if brake]
@@ -109,7 +115,8 @@ def motor_zero(s: Session, r: Result, t_from: float | None, t_to: float | None =
         r.fail("the motor never got 0 V after the safe state", motor=True)
     if len(flight) > allowed:
         r.fail(f"{len(flight)} earlier commands applied after the safe state before the first 0 V "
-               f"(bound {allowed}: the safe-state bound in plant samples and the amplifier's delay)")
+               f"(bound {allowed}: the safe-state bound or the plant's hold limit, the larger, in plant samples, "
+               "and the amplifier's delay)")
     if bad:
         sent_at = {_close(v): t for t, v in sent}
         where = ", ".join(f"{v:.3g} V at +{(t - t_from) * 1e3:.0f} ms"

@@ -28,12 +28,6 @@ FRAGILE = {
                                         "0.25 s), and the plant then stayed frozen 3 s, past its lease: both "
                                         "reasons accepted and the plant resumed at 0.5 s since (one run)",
     "pendulum falls (0.9 rad pulse)": "the release to swing-up not seen by the probe in one run",
-    "command: NaN from a 2nd publisher": "24 commands from before the safe state applied before the first 0 V "
-                                         "where 23 are allowed, once in a fresh-clone run of the suite (14 to "
-                                         "17 in 4 of the 20 second-publisher scenarios of docs/faults.md series "
-                                         "4, 1 in the others; not explained)",
-    "command: huge (1e6 V) from a 2nd publisher": "as the NaN from a second publisher: its in-flight count "
-                                                  "(14 to 17 seen, bound 23)",
     "stabilizer killed (SIGKILL)": "time to safe state over its bound under load (279 ms > 274 ms seen); the "
                                    "probe received no applied sample in its 1 s hold once (the bag has them)",
     "supervisor killed (SIGKILL)": "a spontaneous stale-state fault before the injection under load; the "
