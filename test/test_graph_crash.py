@@ -103,8 +103,10 @@ def test_a_killed_recorder_stops_the_cart_and_the_graph_runs_on(ros_env, tmp_pat
         # machine) is not what this test is about: reset and start again, as a user would, at most twice;
         # any other fault fails the test
         for _ in range(3):
-            up = spin(lambda: modes and modes[-1][1] in ("balance", "fault") and (
-                modes[-1][1] == "fault" or len(applied) > 250), 60)
+            # balance held for 250 applied samples from now (after a restart, not counting those before it)
+            n0 = len(applied)
+            up = spin(lambda n0=n0: modes and modes[-1][1] in ("balance", "fault") and (
+                modes[-1][1] == "fault" or len(applied) > n0 + 250), 60)
             assert up, modes[-3:]
             if modes[-1][1] == "balance":
                 break
