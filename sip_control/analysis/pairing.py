@@ -34,6 +34,7 @@ __all__ = ["REACH", "PairingAudit", "audit_answers"]
 
 #: States searched on either side of a command's receipt for the state it answers (50 ms at 500 Hz).
 REACH = 25
+_UNPAIRED = np.iinfo(np.int64).max   # the lag of an answer whose tag no state within REACH carries
 
 
 @dataclass(frozen=True)
@@ -112,15 +113,15 @@ def audit_answers(
     s_tags = stamp_tags(np.asarray(state_stamp_ns, dtype=np.int64)[order]) if len(order) else np.zeros(0, np.uint64)
     tags = value_tags(values)
     i = np.searchsorted(s_recv, np.asarray(recv_ns, dtype=np.int64), side="right") - 1   # the newest before
-    found = np.full(n, np.iinfo(np.int64).max)   # the lag of the nearest state whose tag the answer carries
+    found = np.full(n, _UNPAIRED)   # the lag of the nearest state whose tag the answer carries
     for d in sorted(range(-REACH, REACH + 1), key=abs):
         j = i - d
-        ok = (j >= 0) & (j < len(s_tags)) & (found == np.iinfo(np.int64).max)
+        ok = (j >= 0) & (j < len(s_tags)) & (found == _UNPAIRED)
         hit = ok.copy()
         hit[ok] = s_tags[j[ok]] == tags[ok]
         found[hit] = -d
     finite = np.isfinite(values)
-    answer = (found != np.iinfo(np.int64).max) & finite & ~own
+    answer = (found != _UNPAIRED) & finite & ~own
     found[~finite & ~own] = 0
     answer |= ~finite & ~own
     lags: dict[int, int] = {}
