@@ -8,7 +8,7 @@ are ready within a small time budget, and :meth:`GraphWatch.trigger` sends a
 request whose answer arrives through a later poll.
 
 The high-rate topics (the state and the voltages, 500 Hz) are subscribed
-best effort with a history of one: a poll takes the latest message of each and
+best effort with a history of one (``msg_adapters.ros.qos.WATCH_QOS``): a poll takes the latest message of each and
 DDS drops the rest, so the watch costs little however fast the loop runs.
 ``/sip/mode`` is reliable and transient local, ten deep (every transition
 between two polls, and the current mode at once); ``/diagnostics`` as the
@@ -29,19 +29,16 @@ from std_srvs.srv import Trigger
 from msg_adapters import topics as T
 from msg_adapters.joint_state import try_msg_to_state
 from msg_adapters.ros.client import GraphClient, NotFound
-from msg_adapters.ros.qos import DIAGNOSTICS_QOS
+from msg_adapters.ros.qos import DIAGNOSTICS_QOS, WATCH_QOS
 from msg_adapters.scalar import msg_to_mode
 
-__all__ = ["GraphWatch", "SUPERVISOR_SERVICE", "VOLTAGE_TOPICS", "LATEST_QOS", "MODE_QOS"]
+__all__ = ["GraphWatch", "SUPERVISOR_SERVICE", "VOLTAGE_TOPICS", "MODE_QOS"]
 
 #: The supervisor's Trigger services: ``/sip/supervisor/<operation>`` (start, stop, reset, home).
 SUPERVISOR_SERVICE = "/sip/supervisor/{}"
 #: The voltages shown, by the names of :class:`sip_control.watch.WatchState`.
 VOLTAGE_TOPICS = {"stabilizer": T.STABILIZER_VOLTAGE, "swingup": T.SWINGUP_VOLTAGE, "command": T.VOLTAGE,
                   "applied": T.APPLIED_VOLTAGE}
-#: Only the latest message of a high-rate topic.
-LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                        durability=DurabilityPolicy.VOLATILE)
 #: Every mode transition, and the current mode from the latched publisher.
 MODE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -77,9 +74,9 @@ class GraphWatch:
         self.handled = 0
         self._cb = (on_state, on_voltage, on_mode, on_diagnostic)
         node = self.node
-        node.create_subscription(JointState, T.STATE, self._state, LATEST_QOS)
+        node.create_subscription(JointState, T.STATE, self._state, WATCH_QOS)
         for which, topic in VOLTAGE_TOPICS.items():
-            node.create_subscription(Float64, topic, lambda m, w=which: self._voltage(w, m), LATEST_QOS)
+            node.create_subscription(Float64, topic, lambda m, w=which: self._voltage(w, m), WATCH_QOS)
         node.create_subscription(String, T.MODE, self._mode, MODE_QOS)
         node.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._diagnostics, DIAGNOSTICS_QOS)
         self.services = {op: node.create_client(Trigger, SUPERVISOR_SERVICE.format(op)) for op in operations}

@@ -18,6 +18,11 @@ as ``sip launch``); every few seconds (uniform in ``[interval / 2,
   ``/sip/disturbance`` and against those the plant applied, the commands the
   plant received against ``/sip/voltage``.
 
+The soak's own probe (the mode, the pulses) watches the 500 Hz topics best
+effort, as a viewer does: everything is judged from the bag and the plant's
+figures, and a probe starved by a busy machine cannot make the loop's
+writers resend.
+
 Exit 0 only if there was no fault, no node grew beyond the bound, the counts
 match and every node exited cleanly.
 """
@@ -96,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     fast = args.timeout is not None
     s = Session(work, [0.0, 0.02, 0.0, 0.0], record=True, duration=args.duration, fast=fast,
                 settings=Settings(rate=args.rate, rt_priority=args.rt_priority,
-                                  **({"timeout": args.timeout} if fast else {})))
+                                  **({"timeout": args.timeout} if fast else {})), watch_only=True)
     p = s.probe
     sent = 0
     rss0: dict[str, float] = {}

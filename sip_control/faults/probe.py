@@ -25,16 +25,26 @@ class Probe:
     """A node in this process that watches the graph and injects faults; spun in a thread.
 
     Every message is kept with its receive time (``time.monotonic()``, s).
+
+    Parameters
+    ----------
+    watch_only : bool
+        Subscribe the 500 Hz topics (states, voltages) best effort
+        (:data:`msg_adapters.ros.qos.WATCH_QOS`), as a viewer does: samples the
+        probe misses are lost to it, and the loop's writers never resend them.
+        For a run judged from the bag (``sip soak``); the fault scenarios, which
+        judge the motor from the probe's own states, keep every sample
+        (reliable, the default).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, watch_only: bool = False) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.experimental import EventsExecutor
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64, String
 
-        from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
+        from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS, WATCH_QOS
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
@@ -53,16 +63,17 @@ class Probe:
         self.diag: dict[str, dict[str, str]] = {}
         self.diag_text: dict[str, list[tuple[float, int, str]]] = {}
         n = self.node
+        fast = WATCH_QOS if watch_only else CONTROL_QOS  # the 500 Hz topics
         n.create_subscription(String, "/sip/mode", lambda m: self.modes.append((time.monotonic(), m.data)),
                               LATCHED_QOS)
         n.create_subscription(Float64, "/sip/voltage", lambda m: self.voltages.append((time.monotonic(), m.data)),
-                              CONTROL_QOS)
+                              fast)
         n.create_subscription(Float64, "/sip/applied_voltage",
-                              lambda m: self.applied.append((time.monotonic(), m.data)), CONTROL_QOS)
-        n.create_subscription(JointState, "/sip/joint_states", self._on_state, CONTROL_QOS)
+                              lambda m: self.applied.append((time.monotonic(), m.data)), fast)
+        n.create_subscription(JointState, "/sip/joint_states", self._on_state, fast)
         for c in self.controller:
             n.create_subscription(Float64, f"/sip/{c}/voltage", lambda m, c=c: self.controller[c].append(
-                time.monotonic()), CONTROL_QOS)
+                time.monotonic()), fast)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
         self.pub_state = None   # a second publisher of states, opened for an injection (a fault of its own)
         self.pub_dist = n.create_publisher(Float64, "/sip/disturbance", CONTROL_QOS)

@@ -52,11 +52,13 @@ class Session:
     settings : Settings, optional
         The detection timeout of the nodes, the plant's sample rate and the loop's SCHED_FIFO priority
         (default: the defaults).
+    watch_only : bool
+        The probe subscribes the 500 Hz topics best effort (see :class:`~sip_control.faults.probe.Probe`).
     """
 
     def __init__(self, workdir: Path, initial_state: list[float], params: dict[str, dict[str, Any]] | None = None,
                  record: bool = True, duration: float = 0.0, fast: bool = True,
-                 settings: Settings | None = None) -> None:
+                 settings: Settings | None = None, watch_only: bool = False) -> None:
         from sip_control.graph.spec import GraphOptions, commands, ros_args
 
         self.settings = settings or Settings()
@@ -80,7 +82,7 @@ class Session:
         self.pending_starved = 0  # of which timeout faults (a starved loop, see STARVED)
         self.note = ""
         self.restarted: dict[str, int] = {}
-        self.probe = Probe()
+        self.probe = Probe(watch_only=watch_only)
         from sip_control.graph.process import Graph
 
         self.rt_priority = self.settings.rt_priority

@@ -8,8 +8,11 @@ same name, JSON-encoded with the JSON schemas of
 alpha, xdot, alphadot, force}``, the voltages and ``/sip/mode`` as
 ``{data}``). Messages are taken serialized and decoded only while a client is
 subscribed to their channel; the log time of each is its receive time (ns,
-system clock). The last ``/sip/mode`` is sent again when a client
-subscribes (the mode is latched in ROS too).
+system clock). The control topics are subscribed best effort
+(``msg_adapters.ros.qos.WATCH_QOS``): a viewer that falls behind loses
+samples of its own and never makes the loop's writers resend. The last
+``/sip/mode`` is sent again when a client subscribes (the mode is latched in
+ROS too).
 
 Parameters (Foxglove's Parameters panel): the parameters of the nodes of
 ``parameter_nodes`` that are running, named ``/node.name``, read and set
@@ -56,7 +59,7 @@ from std_srvs.srv import Trigger
 from msg_adapters import foxglove_json as FJ
 from msg_adapters import topics as T
 from msg_adapters.ros.client import GraphClient, NoAnswer, NotFound, python_value
-from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
+from msg_adapters.ros.qos import DIAGNOSTICS_QOS, LATCHED_QOS, WATCH_QOS
 from msg_adapters.ros.runtime import spin_node
 from sip_control.nodes.recorder import message_class
 
@@ -66,7 +69,7 @@ __all__ = ["FoxgloveBridgeNode", "RELAYED", "main"]
 RELAYED = tuple(n for n in T.TOPICS if n != T.CLOCK)
 PARAMETER_NODES = ["stabilizer", "swingup", "supervisor", "plant_sim", "plant_bridge", "recorder"]
 TRIGGERS = ("start", "stop", "reset", "home")
-_QOS = {"control": CONTROL_QOS, "latched": LATCHED_QOS, "diagnostics": DIAGNOSTICS_QOS}
+_QOS = {"control": WATCH_QOS, "latched": LATCHED_QOS, "diagnostics": DIAGNOSTICS_QOS}
 _HINTS = {"float64": ParameterType.Float64, "float64_array": ParameterType.Float64Array,
           "byte_array": ParameterType.ByteArray}
 
