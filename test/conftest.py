@@ -3,6 +3,9 @@
 ``ros_env`` gives each test that starts ROS processes a ROS_DOMAIN_ID of its
 own, held by a file lock for the test's duration, so that concurrent test
 runs on one machine never talk to each other; discovery stays on localhost.
+The tests of one run take the domains in turn (each test the next free one
+after the previous test's), so that processes a failed test leaves behind
+are not on the domain of the tests that follow it.
 """
 
 from __future__ import annotations
@@ -20,18 +23,23 @@ _LOCK_DIR = Path(tempfile.gettempdir()) / "sip_control_domains"
 _DOMAINS = range(1, 233)
 
 
+#: Where this process's next search for a free domain starts (an index into _DOMAINS).
+_next = [os.getpid() % len(_DOMAINS)]
+
+
 def _claim_domain():
     _LOCK_DIR.mkdir(exist_ok=True)
-    start = os.getpid() % len(_DOMAINS)
+    start = _next[0]
     for i in range(len(_DOMAINS)):
-        dom = _DOMAINS[(start + i) % len(_DOMAINS)]
-        fh = open(_LOCK_DIR / f"{dom}.lock", "w")
+        k = (start + i) % len(_DOMAINS)
+        fh = open(_LOCK_DIR / f"{_DOMAINS[k]}.lock", "w")
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             fh.close()
             continue
-        return dom, fh
+        _next[0] = (k + 1) % len(_DOMAINS)
+        return _DOMAINS[k], fh
     raise RuntimeError("no free ROS_DOMAIN_ID for the test")
 
 
