@@ -69,3 +69,18 @@ def test_sip_reads_the_killed_bag_up_to_the_last_flush_with_recovery(tmp_path, s
         read_run(bag)
     run = read_run(bag, recover=True)
     assert len(run.t) == 500 and run.recovered
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_the_killed_bags_metadata_reads_the_same_in_every_yaml_reader(tmp_path, storage):
+    """The provisional ``metadata.yaml`` (JSON, i.e. YAML flow style): PyYAML (YAML 1.1) and ruamel (1.2) agree."""
+    import yaml
+    from ruamel.yaml import YAML
+
+    text = (_killed_bag(tmp_path, storage) / "metadata.yaml").read_text()
+    a, b = yaml.safe_load(text), YAML(typ="safe").load(text)
+    assert a == b
+    info = a["rosbag2_bagfile_information"]
+    assert info["message_count"] == 1000
+    assert {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]} == {
+        "/sip/joint_states": 500, "/sip/voltage": 500}

@@ -10,6 +10,7 @@ rclpy (in-process simulations, tests).
 from __future__ import annotations
 
 import io
+import json
 import os
 import struct
 from collections.abc import Iterable, Sequence
@@ -144,11 +145,15 @@ class BagWriter:
         self._write_metadata()
 
     def _write_metadata(self) -> None:
-        """``metadata.yaml`` as rosbags writes it at close, with the counts so far."""
+        """``metadata.yaml`` as rosbags writes it at close, with the counts so far.
+
+        Written as JSON, which is YAML (flow style) to every YAML reader (rosbags, ``ros2 bag``'s
+        yaml-cpp, PyYAML): the same document, in 0.7 ms where ruamel's block style took 18 ms, ten
+        times a second in the recorder's thread (rosbags writes its block style at close).
+        """
         w = self._writer
         from rosbags.rosbag2.metadata import dump_qos_v8, dump_qos_v9
         from rosbags.rosbag2.writer import ConnectionExtRosbag2
-        from ruamel.yaml import YAML
 
         dump_qos = dump_qos_v9 if w.version >= 9 else dump_qos_v8
         count = sum(w.counts.values())
@@ -172,12 +177,8 @@ class BagWriter:
             "custom_data": {**w.custom_data, OPEN_MARK: "provisional: the bag is being written"},
             "ros_distro": "rosbags",
         }
-        yaml = YAML(typ="safe")
-        yaml.default_flow_style = False
-        text = io.StringIO()
-        yaml.dump({"rosbag2_bagfile_information": info}, text)
         tmp = w.metapath.with_suffix(".yaml.tmp")
-        tmp.write_text(text.getvalue(), "utf8")
+        tmp.write_text(json.dumps({"rosbag2_bagfile_information": info}, indent=1), "utf8")
         tmp.replace(w.metapath)
 
     def close(self) -> None:
