@@ -12,7 +12,9 @@ as ``sip launch``); every few seconds (uniform in ``[interval / 2,
 - the faults seen (the supervisor's ``/sip/mode`` and its ``faults`` count;
   there must be none);
 - the resident memory (VmRSS) of every node shortly after the start and
-  shortly before the end, and its growth against ``--rss-bound``;
+  shortly before the end, and its growth against ``--rss-bound``; the
+  processor time each node used between the two (% of one core, all its
+  threads) and the graph's sum, against the machine's cores;
 - the bag's message counts against what was published: the plant's states
   (its stats file) against ``/sip/joint_states``, the pulses sent against
   ``/sip/disturbance`` and against those the plant applied, the commands the
@@ -31,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import random
 import signal
 import sys
@@ -75,6 +78,15 @@ def rss_mib(pid: int) -> float | None:
     return None
 
 
+def cpu_seconds(pid: int) -> float | None:
+    """Processor time a process has used (s, user + system, all its threads), from ``/proc/<pid>/stat``."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime (fields 14, 15)
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def run(args: argparse.Namespace) -> int:
     """``sip soak``."""
     import tempfile
@@ -106,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
     sent = 0
     rss0: dict[str, float] = {}
     rss1: dict[str, float] = {}
+    cpu0: tuple[float, dict[str, float]] = (0.0, {})  # (monotonic time, processor seconds per node)
+    cpu1: tuple[float, dict[str, float]] = (0.0, {})
     t_start = time.monotonic()
     bar = Progress(args.duration, "soak", unit="s", quiet=args.quiet)
     try:
@@ -122,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
             now = time.monotonic()
             if not rss0 and now - t_run > warm:
                 rss0 = {n: m for n, pid in s.pids.items() if (m := rss_mib(pid)) is not None}
+                cpu0 = (now, {n: c for n, pid in s.pids.items() if (c := cpu_seconds(pid)) is not None})
             if now >= next_pulse and now - t_run < args.duration - 1.0:
                 p.disturb(rng.choice((-1.0, 1.0)) * rng.uniform(0.2, 1.0) * args.amplitude)
                 sent += 1
@@ -130,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
             bar.at(now - t_run)
             if rss0 and now - t_run < args.duration - 0.5:
                 rss1 = {n: m for n, pid in s.pids.items() if (m := rss_mib(pid)) is not None}
+                cpu1 = (now, {n: c for n, pid in s.pids.items() if (c := cpu_seconds(pid)) is not None})
             if now - t_start > args.duration * 3 + 120:
                 print("sip soak: error: the plant did not finish in time; stopping", file=sys.stderr)
                 break
@@ -148,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     stats = s.plant_stats() or {}
     ok = stop["sig"] is None  # an interrupted soak is no pass
     print(f"soak: {stats.get('t', 0.0):.1f} s of plant time at {args.rate:g} Hz, {sent} disturbances "
-          f"(up to {math.degrees(args.amplitude):.2f} deg), load average {__import__('os').getloadavg()[0]:.1f}; "
+          f"(up to {math.degrees(args.amplitude):.2f} deg), load average {os.getloadavg()[0]:.1f}; "
           + (f"timeouts {args.timeout:g} s" if fast else "the nodes' own timeouts")
           + (f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""))
     if stats.get("samples"):
@@ -161,9 +177,15 @@ def run(args: argparse.Namespace) -> int:
               f"faults seen: supervisor counted {n_faults:g}")
     else:
         print("faults seen: none")
-    print(f"memory (VmRSS, MiB; bound {args.rss_bound:g} MiB growth per node, start after {warm:.0f} s):")
+    print(f"memory (VmRSS, MiB; bound {args.rss_bound:g} MiB growth per node, start after {warm:.0f} s) "
+          f"and processor time (% of one core, over the same span; {os.cpu_count()} cores):")
+    span = cpu1[0] - cpu0[0]
+    total = 0.0
     for n in s.pids:
         a, b = rss0.get(n), rss1.get(n)
+        c0, c1 = cpu0[1].get(n), cpu1[1].get(n)
+        cpu = f"  cpu {100 * (c1 - c0) / span:5.1f} %" if c0 is not None and c1 is not None and span > 0 else ""
+        total += (c1 - c0) / span if cpu else 0.0
         if a is None or b is None:
             ok = False
             print(f"  {n:<11} not measured")
@@ -171,7 +193,9 @@ def run(args: argparse.Namespace) -> int:
         grow = b - a
         good = grow <= args.rss_bound
         ok &= good
-        print(f"  {n:<11} {a:7.1f} -> {b:7.1f}  growth {grow:+6.1f}  {'ok' if good else 'BEYOND BOUND'}")
+        print(f"  {n:<11} {a:7.1f} -> {b:7.1f}  growth {grow:+6.1f}  {'ok' if good else 'BEYOND BOUND'}{cpu}")
+    if span > 0:
+        print(f"  the graph's processor time: {100 * total:.0f} % of one core ({os.cpu_count()} cores)")
     # balance, from the bag: the share of the run in mode balance (from the first balance to the plant's end) and
     # the largest |alpha| in it, against the dissertation's 1 degree balance band plus the largest pulse
     alpha_bound = math.radians(1.0) + args.amplitude

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -29,3 +30,9 @@ def test_short_soak(ros_env, tmp_path, fault_lines):
     assert out.count("match") >= 4 and "MISMATCH" not in out
     # balanced: >= 99 % of the run in mode balance, |alpha| within 1 deg plus the largest pulse (from the bag)
     assert re.search(r"^balance: .* ok$", out, re.M), out
+    # every node's processor time over the run, and their sum: each node worked, and no more than the cores give
+    cpu = {m[1]: float(m[2]) for m in re.finditer(r"^  (\w+) .* cpu +([\d.]+) %$", out, re.M)}
+    assert set(cpu) == {"plant_sim", "stabilizer", "swingup", "supervisor", "recorder"}, out
+    assert all(c > 0.5 for c in cpu.values()), cpu
+    total = float(re.search(r"the graph's processor time: (\d+) % of one core \((\d+) cores\)", out)[1])
+    assert abs(total - sum(cpu.values())) < 3 and total <= 100 * os.cpu_count() + 5, (total, cpu)
