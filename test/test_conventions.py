@@ -119,6 +119,9 @@ def test_the_stabilizer_default_is_lqr_and_the_help_says_so(cli, command):
     (["emulate", "--alpha0", "7"], "--alpha0"),
     (["emulate", "--x0", "500mm"], "--x0"),
     (["soak", "--amplitude", "2mm"], "--amplitude"),
+    (["soak", "--load", "-1"], "--load"),
+    (["soak", "--load", "65"], "--load"),
+    (["soak", "--load", "1.5"], "--load"),
 ], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
 def test_quantities_and_initial_states_are_checked(cli, argv, named):
     refused(cli, argv, named)

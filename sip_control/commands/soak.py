@@ -11,6 +11,10 @@ as ``sip launch``); every few seconds (uniform in ``[interval / 2,
   steps, the longest gap between states);
 - the faults seen (the supervisor's ``/sip/mode`` and its ``faults`` count;
   there must be none);
+- the machine: every wakeup more than 10 ms late of a process at SCHED_FIFO
+  above the loop's that wakes every millisecond
+  (:mod:`sip_control.faults.host`): a fault at such an instant came from a
+  machine that stood still, not from the loop running late;
 - the resident memory (VmRSS) of every node shortly after the start and
   shortly before the end, and its growth against ``--rss-bound``; the
   processor time each node used between the two (% of one core, all its
@@ -24,6 +28,10 @@ The soak's own probe (the mode, the pulses) watches the 500 Hz topics best
 effort, as a viewer does: everything is judged from the bag and the plant's
 figures, and a probe starved by a busy machine cannot make the loop's
 writers resend.
+
+``--load N`` runs N CPU-bound processes beside the graph for the whole soak
+(their processor time is printed), the test of a lab host with other work
+on it.
 
 Exit 0 only if there was no fault, no node grew beyond the bound, the counts
 match and every node exited cleanly.
@@ -39,9 +47,13 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from sip_control.commands._progress import Progress, add_quiet
 from sip_control.commands._units import add_rt_priority, quantity
+
+if TYPE_CHECKING:
+    from sip_control.faults.host import StallReport
 
 HELP = "long real-time run with random disturbances: faults, node memory growth, bag counts"
 
@@ -62,9 +74,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=quantity("time", gt=0, le=10), default=None,
                         help="the nodes' detection timeouts, as sip faults --timeout (default: the nodes' own)")
     add_rt_priority(parser)
+    parser.add_argument("--load", type=load_type, default=0, metavar="N",
+                        help="run N CPU-bound processes beside the graph, 0..64 (default 0)")
     parser.add_argument("--workdir", help="logs and the bag go here; WORKDIR/bag must not exist "
                                           "(default: a temporary directory)")
     add_quiet(parser)
+
+
+def load_type(text: str) -> int:
+    """An argparse ``type=`` for ``--load``: a whole number 0..64."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number 0..64, got {text!r}") from None
+    if not 0 <= n <= 64:
+        raise argparse.ArgumentTypeError(f"expected 0..64 processes, got {n}")
+    return n
 
 
 def rss_mib(pid: int) -> float | None:
@@ -87,12 +112,22 @@ def cpu_seconds(pid: int) -> float | None:
         return None
 
 
+def format_stalls(r: StallReport, t0: float) -> str:
+    """The stall probe's line: its scheduling, its latest wakeup and every late one (s since ``t0``)."""
+    if r.worst is None:
+        return "machine: the stall probe did not report"
+    late = "; ".join(f"{t - t0:.1f} s: {1e3 * d:.1f} ms" for t, d in r.late[:10]) + (" ..." if len(r.late) > 10 else "")
+    return (f"machine: a {r.scheduling.split(' (')[0]} process waking every 1 ms: latest wakeup {1e3 * r.worst:.1f} "
+            f"ms, {len(r.late)} later than 10 ms" + (f" (at {late}; times since the run's start)" if late else "")
+            + (f"; {r.scheduling}" if "not permitted" in r.scheduling else ""))
+
+
 def run(args: argparse.Namespace) -> int:
     """``sip soak``."""
     import tempfile
 
     from msg_adapters.bag import BagError, topic_counts
-    from sip_control.faults import Session, Settings, clean_exits, tracebacks
+    from sip_control.faults import Session, Settings, clean_exits, host, tracebacks
     from sip_control.faults.settings import GraphStartTimeout
 
     if not (math.isfinite(args.rss_bound) and args.rss_bound > 0):
@@ -120,8 +155,12 @@ def run(args: argparse.Namespace) -> int:
     rss1: dict[str, float] = {}
     cpu0: tuple[float, dict[str, float]] = (0.0, {})  # (monotonic time, processor seconds per node)
     cpu1: tuple[float, dict[str, float]] = (0.0, {})
+    hog0: list[float] = []  # the same for the --load processes
+    hog1: list[float] = []
     t_start = time.monotonic()
     bar = Progress(args.duration, "soak", unit="s", quiet=args.quiet)
+    hogs = host.start_hogs(args.load)
+    stall_probe = host.start_stall_probe(min(99, max(50, args.rt_priority + 40)))
     try:
         try:
             if not s.wait_running(timeout=120.0):
@@ -137,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
             if not rss0 and now - t_run > warm:
                 rss0 = {n: m for n, pid in s.pids.items() if (m := rss_mib(pid)) is not None}
                 cpu0 = (now, {n: c for n, pid in s.pids.items() if (c := cpu_seconds(pid)) is not None})
+                hog0 = [cpu_seconds(h.pid) or 0.0 for h in hogs]
             if now >= next_pulse and now - t_run < args.duration - 1.0:
                 p.disturb(rng.choice((-1.0, 1.0)) * rng.uniform(0.2, 1.0) * args.amplitude)
                 sent += 1
@@ -146,6 +186,7 @@ def run(args: argparse.Namespace) -> int:
             if rss0 and now - t_run < args.duration - 0.5:
                 rss1 = {n: m for n, pid in s.pids.items() if (m := rss_mib(pid)) is not None}
                 cpu1 = (now, {n: c for n, pid in s.pids.items() if (c := cpu_seconds(pid)) is not None})
+                hog1 = [cpu_seconds(h.pid) or 0.0 for h in hogs]
             if now - t_start > args.duration * 3 + 120:
                 print("sip soak: error: the plant did not finish in time; stopping", file=sys.stderr)
                 break
@@ -154,6 +195,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bar.close()
         exits = s.stop()
+        host.stop(hogs)
+        stalls = host.read_stall_probe(stall_probe)
         for sig, h in old.items():
             signal.signal(sig, h)
     if stop["sig"] is not None and stop["sig"] != "no start":
@@ -166,7 +209,14 @@ def run(args: argparse.Namespace) -> int:
     print(f"soak: {stats.get('t', 0.0):.1f} s of plant time at {args.rate:g} Hz, {sent} disturbances "
           f"(up to {math.degrees(args.amplitude):.2f} deg), load average {os.getloadavg()[0]:.1f}; "
           + (f"timeouts {args.timeout:g} s" if fast else "the nodes' own timeouts")
-          + (f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ""))
+          + (f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else "")
+          + (f"; beside {args.load} CPU-bound process{'es' if args.load > 1 else ''}" if args.load else ""))
+    print(format_stalls(stalls, t_run))
+    if hog1 and cpu1[0] > cpu0[0]:
+        print("load: " + ", ".join(f"{100 * (b - a) / (cpu1[0] - cpu0[0]):.0f} %"
+                                  for a, b in zip(hog0, hog1, strict=True))
+              + " of one core for the CPU-bound process" + ("es" if len(hog1) > 1 else "")
+              + " over the span of the processor times below")
     if stats.get("samples"):
         from sip_plant.loopstats import format_summary
 
