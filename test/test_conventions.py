@@ -172,3 +172,17 @@ def test_one_params_flag(cli):
     for command in ("simulate", "linearize", "emulate", "launch", "demo", "bench-loop"):
         _, out, _ = cli(command, "--help")
         assert "--params FILE" in out and "--config" not in out, command
+
+
+def test_a_reader_that_goes_away_leaves_no_traceback():
+    """``sip linearize | head -0``: the closed pipe ends the command quietly, with the shell's status of SIGPIPE."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    p = subprocess.Popen([sys.executable, "-m", "sip_control.cli", "linearize"], cwd=Path(__file__).parents[1],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p.stdout.close()  # the reader is gone before the first line
+    err = p.stderr.read()
+    assert p.wait(timeout=60) == 141, err
+    assert "Traceback" not in err and "Exception ignored" not in err, err
