@@ -7,7 +7,7 @@ import os
 import signal
 import time
 
-from sip_control.commands.soak import cpu_seconds, format_stalls
+from sip_control.commands.soak import cpu_seconds
 from sip_control.faults import host
 
 
@@ -27,12 +27,12 @@ def test_the_stall_probe_sees_a_stall_of_its_own_length():
     assert r.wakeups > 100 and r.worst is not None and r.worst >= 0.08
     stalls = [(t, d) for t, d in r.late if d >= 0.08]
     assert stalls and all(t_stop < t < t_stop + 0.3 for t, _ in stalls), r.late
-    line = format_stalls(r, t_stop)
+    line = host.format_stalls(r, t_stop)
     assert line.startswith("machine: a ") and "later than 10 ms (at 0." in line, line
 
 
 def test_a_probe_that_did_not_report_is_said():
-    assert format_stalls(host.StallReport(), 0.0) == "machine: the stall probe did not report"
+    assert host.format_stalls(host.StallReport(), 0.0) == "machine: the stall probe did not report"
 
 
 def test_the_cpu_bound_processes_work_and_are_gone_after_stop():

@@ -3,7 +3,9 @@
 Each line gives the fault, the designed reaction, the measured time from the
 injection to the safe state (fault mode and 0 V), what was lost and PASS or
 FAIL; the last lines give the count and the worst time to a safe state
-against the goal (50 ms at 500 Hz). See :mod:`sip_control.faults` and
+against the goal (50 ms at 500 Hz), and whether the machine itself stood
+still during the run (:mod:`sip_control.faults.host`: a timing failure at
+such a time is the machine's, not the loop's). See :mod:`sip_control.faults` and
 ``docs/faults.md``.
 """
 
@@ -13,6 +15,7 @@ import argparse
 import signal
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from sip_control.commands._progress import Progress, add_quiet
@@ -39,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``sip faults``."""
-    from sip_control.faults import GROUPS, Settings, format_result, run_groups, summary
+    from sip_control.faults import GROUPS, Settings, format_result, host, run_groups, summary
 
     names = list(args.only or GROUPS)
     if args.workdir:
@@ -56,10 +59,16 @@ def run(args: argparse.Namespace) -> int:
     settings = Settings(timeout=args.timeout, rate=args.rate, rt_priority=args.rt_priority)
     workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="sip_faults_"))
     results = []
-    with Progress(len(names), "fault groups", unit="groups", quiet=args.quiet) as bar:
-        for name in names:  # one group at a time, so that the bar moves on after each
-            bar.note(name)
-            results += run_groups([name], workdir, lambda r: bar.write(format_result(r)), settings)
-            bar.advance()
+    t0 = time.monotonic()
+    stall_probe = host.start_stall_probe(min(99, max(50, args.rt_priority + 40)))  # did the machine stand still?
+    try:
+        with Progress(len(names), "fault groups", unit="groups", quiet=args.quiet) as bar:
+            for name in names:  # one group at a time, so that the bar moves on after each
+                bar.note(name)
+                results += run_groups([name], workdir, lambda r: bar.write(format_result(r)), settings)
+                bar.advance()
+    finally:
+        stalls = host.read_stall_probe(stall_probe)
     print(summary(results, settings))
+    print(host.format_stalls(stalls, t0))
     return 0 if results and all(r.ok for r in results) else 1

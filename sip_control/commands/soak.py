@@ -47,13 +47,9 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from sip_control.commands._progress import Progress, add_quiet
 from sip_control.commands._units import add_rt_priority, quantity
-
-if TYPE_CHECKING:
-    from sip_control.faults.host import StallReport
 
 HELP = "long real-time run with random disturbances: faults, node memory growth, bag counts"
 
@@ -110,16 +106,6 @@ def cpu_seconds(pid: int) -> float | None:
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime (fields 14, 15)
     except (OSError, ValueError, IndexError):
         return None
-
-
-def format_stalls(r: StallReport, t0: float) -> str:
-    """The stall probe's line: its scheduling, its latest wakeup and every late one (s since ``t0``)."""
-    if r.worst is None:
-        return "machine: the stall probe did not report"
-    late = "; ".join(f"{t - t0:.1f} s: {1e3 * d:.1f} ms" for t, d in r.late[:10]) + (" ..." if len(r.late) > 10 else "")
-    return (f"machine: a {r.scheduling.split(' (')[0]} process waking every 1 ms: latest wakeup {1e3 * r.worst:.1f} "
-            f"ms, {len(r.late)} later than 10 ms" + (f" (at {late}; times since the run's start)" if late else "")
-            + (f"; {r.scheduling}" if "not permitted" in r.scheduling else ""))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -211,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
           + (f"timeouts {args.timeout:g} s" if fast else "the nodes' own timeouts")
           + (f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else "")
           + (f"; beside {args.load} CPU-bound process{'es' if args.load > 1 else ''}" if args.load else ""))
-    print(format_stalls(stalls, t_run))
+    print(host.format_stalls(stalls, t_run))
     if hog1 and cpu1[0] > cpu0[0]:
         print("load: " + ", ".join(f"{100 * (b - a) / (cpu1[0] - cpu0[0]):.0f} %"
                                   for a, b in zip(hog0, hog1, strict=True))

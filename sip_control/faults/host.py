@@ -105,6 +105,17 @@ def read_stall_probe(proc: subprocess.Popen) -> StallReport:
     return r
 
 
+def format_stalls(r: StallReport, t0: float) -> str:
+    """The stall probe's line ``machine: ...``: its scheduling, its latest wakeup and the first ten late ones, in
+    seconds since ``t0`` (the system's monotonic clock)."""
+    if r.worst is None:
+        return "machine: the stall probe did not report"
+    late = "; ".join(f"{t - t0:.1f} s: {1e3 * d:.1f} ms" for t, d in r.late[:10]) + (" ..." if len(r.late) > 10 else "")
+    return (f"machine: a {r.scheduling.split(' (')[0]} process waking every 1 ms: latest wakeup {1e3 * r.worst:.1f} "
+            f"ms, {len(r.late)} later than 10 ms" + (f" (at {late}; times since the run's start)" if late else "")
+            + (f"; {r.scheduling}" if "not permitted" in r.scheduling else ""))
+
+
 def _probe(priority: int, late: float) -> None:
     """The probe's loop (see the module's docstring)."""
     try:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
 
-from sip_control.faults import GRAPH_NODES, Settings, format_result, run_groups, summary
+from sip_control.faults import GRAPH_NODES, Settings, format_result, host, run_groups, summary
 from sip_control.faults.bad_input import BAD_CHANGES
 
 #: The tests' plant rate (Hz), detection timeout (s) and scheduling. With the shipped 30 ms (``sip faults``,
@@ -38,20 +39,27 @@ SCENARIOS = {
 }
 
 _RUNS: dict[str, object] = {}
+_MACHINE: dict[str, str] = {}  # each group's line of the stall probe
 
 
 def group_results(group: str, tmp: Path, lines: list[str]) -> list:
     """The group's results, run once (again only if the last attempt raised, e.g. a graph that never started)."""
     got = _RUNS.get(group)
     if got is None or isinstance(got, BaseException):
+        t0 = time.monotonic()
+        probe = host.start_stall_probe(50)  # whether the machine itself stood still, in the summary
         try:
             results = run_groups([group], tmp / group, settings=SETTINGS)
         except BaseException as e:
             _RUNS[group] = e
             raise
+        finally:
+            stalls = host.read_stall_probe(probe)
         _RUNS[group] = results
         lines.extend(format_result(r) for r in results)
         lines.append(summary(results, SETTINGS))
+        _MACHINE[group] = host.format_stalls(stalls, t0)
+        lines.append(f"{group}: {_MACHINE[group]}")
         return results
     return got
 
@@ -69,9 +77,11 @@ def check(group: str, fault: str, tmp: Path, lines: list[str], fragile: str | No
     r = by[fault]
     assert not r.motor, (f"a wrong voltage reached the motor: {'; '.join(r.motor)}\n{format_result(r)}\n"
                          f"logs and bags under {tmp}")
+    machine = _MACHINE.get(group, "")
     if fragile and not r.ok:
-        pytest.xfail(f"{fragile}; this run: {format_result(r)}")
-    assert r.ok, f"{format_result(r)}\n\nthe group's other failures:\n{others}\nlogs and bags under {tmp}"
+        pytest.xfail(f"{fragile}; this run: {format_result(r)}; {machine}")
+    assert r.ok, (f"{format_result(r)}\n{machine}\n\nthe group's other failures:\n{others}\n"
+                  f"logs and bags under {tmp}")
     return r
 
 
