@@ -66,6 +66,15 @@ Where the counts can still part, and what is done
   window would be re-based one state off).
 - An answer number far beyond the states counted (``max_ahead``): the
   counts are offset; the controller is lost as above.
+- **By the tags**, where the node gives each state's tag to
+  :meth:`Pairing.on_state` (the supervisor does): an answer whose place
+  gives a state whose tag it does not carry (a state the controller skipped
+  or counted that the supervisor did not), and every answer of a lost
+  controller, is placed at the newest of the last :data:`TAG_WINDOW`
+  states whose tag it carries, and the count re-based there at once; an
+  answer that carries none of them loses the controller. The lag rule
+  above remains for answers without tags. A wrong tag matches by chance
+  once in 65536 per state searched.
 - A state from another publisher that passes the counting rule (stamped
   between two of the plant's, or slightly ahead) can be counted at
   different places by two readers; nothing in a Float64 answer can show it.
@@ -76,6 +85,8 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+
+from msg_adapters.answer import carries
 
 __all__ = ["ACCEPTED", "DUPLICATE", "OUT_OF_ORDER", "FUTURE", "LATE", "REJECTIONS", "FUTURE_TOLERANCE",
            "GateConfig", "StateGate", "counting_gate", "Pairing"]
@@ -153,6 +164,10 @@ def counting_gate() -> StateGate:
     return StateGate(GateConfig(future_tolerance=FUTURE_TOLERANCE, past_tolerance=None))
 
 
+#: The states searched for the one whose tag an answer carries (the newest first; see the module docstring).
+TAG_WINDOW = 8
+
+
 class Pairing:
     """Numbered states and numbered answers of the controllers: answer k of a controller belongs to state k.
 
@@ -191,11 +206,18 @@ class Pairing:
         self._deltas: dict[str, deque[int]] = {c: deque(maxlen=resync_states) for c in names}
         self.resyncs = dict.fromkeys(names, 0)
         self.discarded = dict.fromkeys(names, 0)
+        self._tags: dict[int, int] = {}             # state number -> its tag (the last TAG_WINDOW states)
+        self.retagged = dict.fromkeys(names, 0)     # answers placed by their tag, not their count
+        self.foreign = dict.fromkeys(names, 0)      # answers that carry none of the recent states' tags
 
     # -- states -----------------------------------------------------------------
-    def on_state(self) -> int:
-        """Count a state; returns its number (from 1). Re-bases a lost controller when it can."""
+    def on_state(self, tag: int | None = None) -> int:
+        """Count a state (``tag``: the tag its answers carry, :mod:`msg_adapters.answer`); returns its number
+        (from 1). Re-bases a lost controller when it can."""
         self.n += 1
+        if tag is not None:
+            self._tags[self.n] = tag
+            self._tags.pop(self.n - TAG_WINDOW, None)
         for c in self.names:
             if self.lost[c]:
                 # lag: answer r would belong to state r + lag if every earlier state was answered by now
@@ -238,6 +260,7 @@ class Pairing:
     def on_answer(self, name: str, value: float) -> int | None:
         """Take a controller's next answer; returns the number of the state it answers (None: not paired)."""
         self.received[name] += 1
+        self._place_by_tag(name, value)
         if self.lost[name]:
             return None
         k = self.received[name] + self.offset[name]
@@ -251,6 +274,28 @@ class Pairing:
         else:
             self.discarded[name] += 1
         return k
+
+    def _place_by_tag(self, name: str, value: float) -> None:
+        """Re-base ``name`` where its answer's tag says, if its place gives a state whose tag it does not carry
+        or it is lost; lose it if the answer carries none of the recent states' tags (see the module
+        docstring). Nothing without tags, for a non-finite answer, or for one ahead of the states counted."""
+        if not self._tags or not math.isfinite(value):
+            return
+        k = self.received[name] + self.offset[name]
+        if not self.lost[name] and (k not in self._tags or carries(value, self._tags[k])):
+            return                                   # in place (or ahead of the states: checked later)
+        j = next((j for j in sorted(self._tags, reverse=True) if carries(value, self._tags[j])), None)
+        if j is None:
+            if not self.lost[name]:                  # (its state is counted: not an early answer)
+                self.foreign[name] += 1
+                self.lose(name)
+            return
+        self.offset[name] = j - self.received[name]
+        self.retagged[name] += 1
+        if self.lost[name]:
+            self.lost[name] = False
+            self.resyncs[name] += 1
+            self._deltas[name].clear()
 
     def lose(self, name: str) -> None:
         """The count of ``name`` can no longer be trusted (restart, offset): stop using its answers, re-base."""

@@ -220,3 +220,48 @@ def test_answers_far_ahead_of_the_states_lose_the_controller():
     assert p.lost["c"]
     p.want(1)
     assert p.answer("c", 1) is None
+
+
+def _tagged(k: int, value: float = 1.0) -> tuple[int, float]:
+    """The tag of state ``k`` (as of a stamp k ms) and an answer ``value`` carrying it."""
+    from msg_adapters.answer import stamp_tag, tag_answer
+
+    tag = stamp_tag(k * 1_000_000)
+    return tag, tag_answer(value + k, tag)
+
+
+def test_an_answer_is_placed_by_its_tag_when_its_place_is_off():
+    """The controller skipped state 3 (it did not count it): by place its next answer would be taken for state
+    3's; its tag says 4, and every later answer lands on its own state."""
+    p = Pairing(("c",))
+    for k in range(1, 11):
+        tag, _ = _tagged(k)
+        assert p.on_state(tag) == k
+        p.want(k)
+        if k != 3:
+            assert p.on_answer("c", _tagged(k)[1]) == k
+    assert not p.lost["c"] and p.retagged["c"] == 1
+    assert p.answer("c", 3) is None
+    assert [p.answer("c", k) for k in (4, 10)] == [_tagged(4)[1], _tagged(10)[1]]
+
+
+def test_a_lost_controller_is_paired_again_at_its_first_tagged_answer():
+    """A restarted controller (lost) is re-based by the tag of its first answer, not after 25 states of lags."""
+    p = Pairing(("c",))
+    for k in range(1, 6):
+        p.on_state(_tagged(k)[0])
+        p.on_answer("c", _tagged(k)[1])
+    p.lose("c")
+    p.on_state(_tagged(6)[0])
+    p.want(6)
+    assert p.on_answer("c", _tagged(6)[1]) == 6   # the new controller's first answer, count 6 from before
+    assert not p.lost["c"] and p.resyncs["c"] == 1 and p.answer("c", 6) == _tagged(6)[1]
+
+
+def test_an_answer_carrying_no_recent_tag_loses_the_controller():
+    p = Pairing(("c",))
+    p.on_state(_tagged(1)[0])
+    p.want(1)
+    assert p.on_answer("c", _tagged(99)[1]) is None and p.lost["c"]
+    assert p.answer("c", 1) is None
+    assert p.on_answer("c", float("nan")) is None   # non-finite: no tag to go by; still lost

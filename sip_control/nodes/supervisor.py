@@ -17,8 +17,8 @@ Pairing: which answer belongs to which state
 --------------------------------------------
 The k-th answer of a controller answers the k-th state counted by the rule
 all of them share (:func:`~sip_control.state_gate.counting_gate`,
-:class:`~sip_control.state_gate.Pairing`), and it must carry that state's
-tag (:mod:`msg_adapters.answer`; else it is not used and, from the active
+:class:`~sip_control.state_gate.Pairing`); it must carry that state's tag
+(:mod:`msg_adapters.answer`: placed by it, or not used and, from the active
 controller, a fault). State k is answered once the answers k it needs are
 at hand (``balance``: the stabilizer's; ``swing_up``: the swing-up's and,
 inside the catch region, the stabilizer's; else none). In real time a newer
@@ -208,7 +208,7 @@ class SupervisorNode(Node):
         now = self.now()
         if self.gate.check(stamp, now) != ACCEPTED:
             return            # not counted by the controllers either: not answered by them
-        k = self.pairing.on_state()
+        k = self.pairing.on_state(state_tag(msg))
         if not self.lockstep and now - stamp > self.sup.config.state_timeout:
             self.late += 1    # counted and answered by the controllers: those answers are discarded
             return
@@ -264,8 +264,11 @@ class SupervisorNode(Node):
                 self.publish_mode()
             return
         # NaN or inf passes on: the core faults on it
+        foreign = self.pairing.foreign[name]
         if self.pairing.on_answer(name, float(msg.data)) is not None and self.queue:
             self.try_answer()
+        elif self.pairing.foreign[name] > foreign:   # tagged with none of the recent states
+            self.lose(name, "an answer not tagged with its state", fault=True)
 
     def needed(self, X: np.ndarray) -> tuple[str, ...]:
         """The controllers whose answers to the state ``X`` must be at hand before answering it."""
@@ -304,12 +307,8 @@ class SupervisorNode(Node):
         self.unanswered_since = time.monotonic() if self.queue else None
         got = {c: self.pairing.answer(c, k) for c in CONTROLLERS}
         for c in [c for c, v in got.items() if v is not None and not carries(v, tag)]:
-            # not tagged with this state (msg_adapters.answer): another process's, or the count is off
-            got[c] = None
-            self.lose(c, "an answer not tagged with its state")
-            if c == self.sup.active and self.sup.mode != FAULT:
-                self.sup.fault(f"an answer on /sip/{c}/voltage not tagged with its state: another publisher, "
-                               "or out of step; not applied")
+            got[c] = None   # not tagged with this state (msg_adapters.answer): another process's, or out of step
+            self.lose(c, "an answer not tagged with its state", fault=True)
         u, mode, _ = self.sup.command(got["swingup"], got["stabilizer"])
         if np.all(np.isfinite(X)):
             for c, v in got.items():
@@ -405,11 +404,14 @@ class SupervisorNode(Node):
                 self.sup.fault(f"{c} restarted or out of step: its answers cannot be paired with the states")
                 self.publish_mode()
 
-    def lose(self, c: str, why: str) -> None:
-        """Stop using the answers of ``c`` until its count is re-based (:meth:`Pairing.lose`)."""
+    def lose(self, c: str, why: str, fault: bool = False) -> None:
+        """Stop using the answers of ``c`` until re-based (:meth:`Pairing.lose`); ``fault``: a fault if active."""
         if not self.pairing.lost[c]:
             self.get_logger().warning(f"{c}: {why}: its answers are not used until they are re-paired")
         self.pairing.lose(c)
+        if fault and c == self.sup.active and self.sup.mode != FAULT:
+            self.sup.fault(f"/sip/{c}/voltage: {why}: another publisher, or out of step; not applied")
+            self.publish_mode()
 
     def start(self) -> tuple[bool, str]:
         """``start``; while a controller it may hand to is being re-paired, deferred until it is (or refused).
@@ -443,12 +445,10 @@ class SupervisorNode(Node):
     def reset(self) -> tuple[bool, str]:
         """``reset``: the core back to idle, a deferred start cancelled.
 
-        The last counted stamp stays (it is at most ``FUTURE_TOLERANCE`` ahead of the clock, so no bad
-        message leaves more than 0.1 s of the plant's states uncounted; forgetting it here and not in
-        the controllers would part the counts). After another state publisher was seen, every controller
-        is re-based (:meth:`~sip_control.state_gate.Pairing.lose`): its states may have parted the counts
-        (a rogue state counted by one node and not another, as the order it arrived in among the plant's
-        decides), so the next ``start`` waits until the answers pair again (about 25 states).
+        The last counted stamp stays (at most ``FUTURE_TOLERANCE`` ahead of the clock; forgetting it here and
+        not in the controllers would part the counts). After another state publisher was seen, every
+        controller is re-based (:meth:`~sip_control.state_gate.Pairing.lose`: a rogue state may have been
+        counted by one node and not another): the next ``start`` waits for their next tagged answers.
         """
         self.start_deadline = None
         ok, text = self.sup.reset()
