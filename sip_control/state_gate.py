@@ -71,10 +71,13 @@ Where the counts can still part, and what is done
   gives a state whose tag it does not carry (a state the controller skipped
   or counted that the supervisor did not), and every answer of a lost
   controller, is placed at the newest of the last :data:`TAG_WINDOW`
-  states whose tag it carries, and the count re-based there at once; an
-  answer that carries none of them loses the controller. The lag rule
-  above remains for answers without tags. A wrong tag matches by chance
-  once in 65536 per state searched.
+  states whose tag it carries, and the count re-based there at once. An
+  answer that carries none of them answers a state not counted here (one
+  the supervisor's reader did not get) or is another process's: it is
+  dropped and counted (``unplaced``), and the count shifted by one so that
+  the next answer keeps its place; a lost controller stays lost. The lag
+  rule above remains for answers without tags. A wrong tag matches by
+  chance once in 65536 per state searched.
 - A state from another publisher that passes the counting rule (stamped
   between two of the plant's, or slightly ahead) can be counted at
   different places by two readers; nothing in a Float64 answer can show it.
@@ -208,7 +211,7 @@ class Pairing:
         self.discarded = dict.fromkeys(names, 0)
         self._tags: dict[int, int] = {}             # state number -> its tag (the last TAG_WINDOW states)
         self.retagged = dict.fromkeys(names, 0)     # answers placed by their tag, not their count
-        self.foreign = dict.fromkeys(names, 0)      # answers that carry none of the recent states' tags
+        self.unplaced = dict.fromkeys(names, 0)     # answers that carry none of the recent states' tags
 
     # -- states -----------------------------------------------------------------
     def on_state(self, tag: int | None = None) -> int:
@@ -260,8 +263,7 @@ class Pairing:
     def on_answer(self, name: str, value: float) -> int | None:
         """Take a controller's next answer; returns the number of the state it answers (None: not paired)."""
         self.received[name] += 1
-        self._place_by_tag(name, value)
-        if self.lost[name]:
+        if not self._place_by_tag(name, value) or self.lost[name]:
             return None
         k = self.received[name] + self.offset[name]
         if k > self.n + self.max_ahead:
@@ -275,27 +277,28 @@ class Pairing:
             self.discarded[name] += 1
         return k
 
-    def _place_by_tag(self, name: str, value: float) -> None:
+    def _place_by_tag(self, name: str, value: float) -> bool:
         """Re-base ``name`` where its answer's tag says, if its place gives a state whose tag it does not carry
-        or it is lost; lose it if the answer carries none of the recent states' tags (see the module
+        or it is lost; False: the answer carries none of the recent states' tags, dropped (see the module
         docstring). Nothing without tags, for a non-finite answer, or for one ahead of the states counted."""
         if not self._tags or not math.isfinite(value):
-            return
+            return True
         k = self.received[name] + self.offset[name]
         if not self.lost[name] and (k not in self._tags or carries(value, self._tags[k])):
-            return                                   # in place (or ahead of the states: checked later)
+            return True                              # in place (or ahead of the states: checked later)
         j = next((j for j in sorted(self._tags, reverse=True) if carries(value, self._tags[j])), None)
         if j is None:
-            if not self.lost[name]:                  # (its state is counted: not an early answer)
-                self.foreign[name] += 1
-                self.lose(name)
-            return
+            if not self.lost[name]:                  # its state is counted (not an early answer): not ours
+                self.unplaced[name] += 1
+                self.offset[name] -= 1               # the next answer keeps its place
+            return False
         self.offset[name] = j - self.received[name]
         self.retagged[name] += 1
         if self.lost[name]:
             self.lost[name] = False
             self.resyncs[name] += 1
             self._deltas[name].clear()
+        return True
 
     def lose(self, name: str) -> None:
         """The count of ``name`` can no longer be trusted (restart, offset): stop using its answers, re-base."""

@@ -258,10 +258,18 @@ def test_a_lost_controller_is_paired_again_at_its_first_tagged_answer():
     assert not p.lost["c"] and p.resyncs["c"] == 1 and p.answer("c", 6) == _tagged(6)[1]
 
 
-def test_an_answer_carrying_no_recent_tag_loses_the_controller():
+def test_an_answer_carrying_no_recent_tag_is_dropped_and_the_next_keeps_its_place():
+    """An answer to a state not counted here (or another process's value) in the place of state 1's answer:
+    dropped and counted, and the real answer to state 1 is still state 1's; a lost controller stays lost."""
     p = Pairing(("c",))
     p.on_state(_tagged(1)[0])
     p.want(1)
-    assert p.on_answer("c", _tagged(99)[1]) is None and p.lost["c"]
-    assert p.answer("c", 1) is None
+    assert p.on_answer("c", _tagged(99)[1]) is None
+    assert not p.lost["c"] and p.unplaced["c"] == 1 and p.answer("c", 1) is None
+    assert p.on_answer("c", _tagged(1)[1]) == 1 and p.answer("c", 1) == _tagged(1)[1]
+    p.on_state(_tagged(2)[0])
+    p.want(2)
+    assert p.on_answer("c", _tagged(2)[1]) == 2
+    p.lose("c")
+    assert p.on_answer("c", _tagged(99)[1]) is None and p.lost["c"] and p.unplaced["c"] == 1
     assert p.on_answer("c", float("nan")) is None   # non-finite: no tag to go by; still lost

@@ -215,7 +215,11 @@ def test_an_answer_after_the_deadline_is_not_published(harness):
 @pytest.mark.parametrize("rogue_first", [True, False])
 def test_an_answer_from_another_publisher_never_reaches_the_motor(harness, rogue_first):
     """A value on the stabilizer's topic not tagged with its state (another process's: it cannot know the
-    tag) is never forwarded, whichever place in the stream it takes: 0 V and a fault at that state."""
+    tag) is never forwarded, whichever place in the stream it takes. Where its place is a counted state it
+    carries none of the counted states' tags: dropped and counted (``unplaced``), and the real answer keeps
+    its place (the writer count, not this, faults on a second publisher). Ahead of the states (taken for the
+    next state's answer until that state comes): the answer at hand does not carry its state's tag, 0 V and
+    a fault."""
     h = harness
     h.sample(X(1))
     h.expect(0.0)
@@ -223,17 +227,19 @@ def test_an_answer_from_another_publisher_never_reaches_the_motor(harness, rogue
     h.sample(X(2))
     h.expect(stab(X(2)))
     t3 = time.time()
-    if rogue_first:                                # taken as the stabilizer's answer to state 3
+    if rogue_first:                                # in the place of the stabilizer's answer to state 3
         h.state(X(3), t3)
         h.answer("stabilizer", 7.77, t3, tagged=False)
         h.answer("stabilizer", stab(X(3)), t3)
+        h.expect(stab(X(3)))
+        assert h.node.sup.mode == "balance" and h.node.pairing.unplaced["stabilizer"] == 1
+        h.sample(X(4))
+        h.expect(stab(X(4)))                       # and every later answer in its place
     else:                                          # after the real answer: taken as the answer to state 4
         h.sample(X(3), stamp=t3)
         h.expect(stab(X(3)))
         h.answer("stabilizer", 7.77, t3, tagged=False)
         h.sample(X(4))
-    h.expect(0.0)
-    assert h.node.sup.mode == "fault" and "not tagged with its state" in h.node.sup.reason
+        h.expect(0.0)
+        assert h.node.sup.mode == "fault" and "not tagged with its state" in h.node.sup.reason
     assert 7.77 not in [round(v, 6) for v in h.sent]
-    h.sample(X(5))
-    h.expect(0.0)

@@ -18,11 +18,12 @@ Pairing: which answer belongs to which state
 The k-th answer of a controller answers the k-th state counted by the rule
 all of them share (:func:`~sip_control.state_gate.counting_gate`,
 :class:`~sip_control.state_gate.Pairing`); it must carry that state's tag
-(:mod:`msg_adapters.answer`: placed by it, or not used and, from the active
-controller, a fault). State k is answered once the answers k it needs are
-at hand (``balance``: the stabilizer's; ``swing_up``: the swing-up's and,
-inside the catch region, the stabilizer's; else none). In real time a newer
-state gives up an older one still waiting (``skipped``), a counted state
+(:mod:`msg_adapters.answer`): placed by it, or dropped and counted
+(``unplaced``) when it carries no counted state's tag; the active
+controller's answer at hand without it is a fault. State k is answered
+once the answers k it needs are at hand (``balance``: the stabilizer's;
+``swing_up``: the swing-up's and, inside the catch region, the
+stabilizer's; else none). In real time a newer state gives up an older one still waiting (``skipped``), a counted state
 older than ``state_timeout`` is dropped (``late``), an answer at hand later
 than ``answer_deadline`` (> 0) after its state's stamp is not sent
 (``expired``); in lockstep every state is answered, in order. Where the
@@ -264,11 +265,8 @@ class SupervisorNode(Node):
                 self.publish_mode()
             return
         # NaN or inf passes on: the core faults on it
-        foreign = self.pairing.foreign[name]
         if self.pairing.on_answer(name, float(msg.data)) is not None and self.queue:
             self.try_answer()
-        elif self.pairing.foreign[name] > foreign:   # tagged with none of the recent states
-            self.lose(name, "an answer not tagged with its state", fault=True)
 
     def needed(self, X: np.ndarray) -> tuple[str, ...]:
         """The controllers whose answers to the state ``X`` must be at hand before answering it."""
@@ -485,6 +483,7 @@ class SupervisorNode(Node):
         values.update({f"{c}_commands": n for c, n in self.pairing.received.items()})
         values.update({f"{c}_resyncs": n for c, n in self.pairing.resyncs.items()})
         values.update({f"{c}_discarded": n for c, n in self.pairing.discarded.items()})
+        values.update({f"{c}_unplaced": n for c, n in self.pairing.unplaced.items()})  # of no state counted here
         level = ERROR if self.sup.mode == FAULT else OK
         t = self.now()
         self.pub_diag.publish(diagnostic_array(t if math.isfinite(t) else 0.0, "sip/supervisor", level,
