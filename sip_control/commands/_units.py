@@ -198,15 +198,21 @@ def add_initial_state(parser: argparse.ArgumentParser, default: Sequence[float])
     )
 
 
-def rt_priority_type(text: str) -> int:
-    """An argparse ``type=`` for a SCHED_FIFO priority: 0 (off) or 1..99."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number 0..99, got {text!r}") from None
-    if not 0 <= n <= 99:
-        raise argparse.ArgumentTypeError(f"expected 0 (off) or 1..99, got {n}")
-    return n
+def whole_number(lo: int, hi: int, what: str = "") -> Callable[[str], int]:
+    """An argparse ``type=`` for a whole number in ``lo..hi`` (``what``: how the range is told when refused)."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number {lo}..{hi}, got {text!r}") from None
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"expected {what or f'{lo}..{hi}'}, got {n}")
+        return n
+    return parse
+
+
+#: An argparse ``type=`` for a SCHED_FIFO priority: 0 (off) or 1..99.
+rt_priority_type = whole_number(0, 99, "0 (off) or 1..99")
 
 
 def add_rt_priority(parser: argparse.ArgumentParser) -> None:

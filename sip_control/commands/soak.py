@@ -49,7 +49,7 @@ import time
 from pathlib import Path
 
 from sip_control.commands._progress import Progress, add_quiet
-from sip_control.commands._units import add_rt_priority, quantity
+from sip_control.commands._units import add_rt_priority, quantity, whole_number
 
 HELP = "long real-time run with random disturbances: faults, node memory growth, bag counts"
 
@@ -70,22 +70,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=quantity("time", gt=0, le=10), default=None,
                         help="the nodes' detection timeouts, as sip faults --timeout (default: the nodes' own)")
     add_rt_priority(parser)
-    parser.add_argument("--load", type=load_type, default=0, metavar="N",
+    parser.add_argument("--load", type=whole_number(0, 64, "0..64 processes"), default=0,
+                        metavar="N",
                         help="run N CPU-bound processes beside the graph, 0..64 (default 0)")
     parser.add_argument("--workdir", help="logs and the bag go here; WORKDIR/bag must not exist "
                                           "(default: a temporary directory)")
     add_quiet(parser)
-
-
-def load_type(text: str) -> int:
-    """An argparse ``type=`` for ``--load``: a whole number 0..64."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number 0..64, got {text!r}") from None
-    if not 0 <= n <= 64:
-        raise argparse.ArgumentTypeError(f"expected 0..64 processes, got {n}")
-    return n
 
 
 def rss_mib(pid: int) -> float | None:
