@@ -102,9 +102,24 @@ def main(argv: list[str] | None = None) -> int:
         return code
     except KeyboardInterrupt:
         return 130
-    except BrokenPipeError:  # the reader went away (`sip soak | head`): no traceback; the rest goes nowhere
+    except BrokenPipeError:
+        if not stdout_gone():
+            raise  # another pipe: an error of the command
+        # the reader of stdout went away (`sip soak | head`): no traceback; the rest goes nowhere
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141  # as a shell reports a process ended by SIGPIPE
+
+
+def stdout_gone() -> bool:
+    """Whether this process's stdout is a pipe whose reader has gone (the write end polls as an error)."""
+    import select
+
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poll.poll(0))
+    except (OSError, ValueError, AttributeError):  # not a file (captured, replaced): not a closed pipe
+        return False
 
 
 if __name__ == "__main__":

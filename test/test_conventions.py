@@ -186,3 +186,30 @@ def test_a_reader_that_goes_away_leaves_no_traceback():
     err = p.stderr.read()
     assert p.wait(timeout=60) == 141, err
     assert "Traceback" not in err and "Exception ignored" not in err, err
+
+
+def test_a_broken_pipe_other_than_stdout_is_the_command_s_error(monkeypatch, capsys):
+    """Only a stdout whose reader has gone ends a command quietly: a BrokenPipeError of any other pipe is raised,
+    and stdout is left as it was."""
+    import sys
+
+    from sip_control import cli as cli_module
+
+    def broken(_args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(cli_module, "build_parser", lambda only=None: _parser_running(broken))
+    before = os.fstat(sys.__stdout__.fileno())
+    with pytest.raises(BrokenPipeError):
+        main(["linearize"])
+    after = os.fstat(sys.__stdout__.fileno())
+    assert (before.st_dev, before.st_ino) == (after.st_dev, after.st_ino)
+
+
+def _parser_running(run):
+    import argparse
+
+    p = argparse.ArgumentParser()
+    p.add_argument("cmd")
+    p.set_defaults(_run=run)
+    return p
