@@ -7,14 +7,13 @@ import os
 import signal
 import time
 
-from sip_control.commands.soak import cpu_seconds
 from sip_control.faults import host
 
 
 def test_the_stall_probe_sees_a_stall_of_its_own_length():
     """Stopped for 80 ms (SIGSTOP: to the probe, as a machine standing still), it reports one wakeup at least
     that late, at the time of the stop."""
-    p = host.start_stall_probe(50)
+    p = host.start_stall_probe(10)
     time.sleep(0.5)  # its start (the interpreter's import) is over
     t_stop = time.monotonic()
     os.kill(p.pid, signal.SIGSTOP)
@@ -39,12 +38,12 @@ def test_the_cpu_bound_processes_work_and_are_gone_after_stop():
     hogs = host.start_hogs(2)
     try:
         time.sleep(1.0)
-        used = [cpu_seconds(h.pid) for h in hogs]
+        used = [host.cpu_seconds(h.pid) for h in hogs]
     finally:
         host.stop(hogs)
     assert all(u is not None and u > 0.2 for u in used), used  # two busy processes on a machine of >= 1 core
     assert all(h.returncode is not None for h in hogs)
-    assert all(cpu_seconds(h.pid) is None for h in hogs)  # reaped: no /proc entry left
+    assert all(host.cpu_seconds(h.pid) is None for h in hogs)  # reaped: no /proc entry left
 
 
 def test_the_cpu_bound_processes_and_the_probe_end_with_their_parent():
@@ -53,11 +52,11 @@ def test_the_cpu_bound_processes_and_the_probe_end_with_their_parent():
     import sys
 
     code = ("import sys, time\nfrom sip_control.faults import host\nhogs = host.start_hogs(1)\n"
-            "probe = host.start_stall_probe(50)\nprint(hogs[0].pid, probe.pid, flush=True)\ntime.sleep(60)")
+            "probe = host.start_stall_probe(10)\nprint(hogs[0].pid, probe.pid, flush=True)\ntime.sleep(60)")
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     pids = [int(x) for x in parent.stdout.readline().split()]
     time.sleep(0.5)
-    assert all(cpu_seconds(pid) is not None for pid in pids)
+    assert all(host.cpu_seconds(pid) is not None for pid in pids)
     parent.kill()
     parent.wait()
     deadline = time.monotonic() + 10.0

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="sip_faults_"))
     results = []
     t0 = time.monotonic()
-    stall_probe = host.start_stall_probe(min(99, max(50, args.rt_priority + 40)))  # did the machine stand still?
+    stall_probe = host.start_stall_probe(args.rt_priority)  # did the machine stand still?
     try:
         with Progress(len(names), "fault groups", unit="groups", quiet=args.quiet) as bar:
             for name in names:  # one group at a time, so that the bar moves on after each

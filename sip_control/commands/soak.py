@@ -89,15 +89,6 @@ def rss_mib(pid: int) -> float | None:
     return None
 
 
-def cpu_seconds(pid: int) -> float | None:
-    """Processor time a process has used (s, user + system, all its threads), from ``/proc/<pid>/stat``."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime (fields 14, 15)
-    except (OSError, ValueError, IndexError):
-        return None
-
-
 def run(args: argparse.Namespace) -> int:
     """``sip soak``."""
     import tempfile
@@ -136,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     bar = Progress(args.duration, "soak", unit="s", quiet=args.quiet)
     hogs = host.start_hogs(args.load)
-    stall_probe = host.start_stall_probe(min(99, max(50, args.rt_priority + 40)))
+    stall_probe = host.start_stall_probe(args.rt_priority)
     try:
         try:
             if not s.wait_running(timeout=120.0):
@@ -151,8 +142,8 @@ def run(args: argparse.Namespace) -> int:
             now = time.monotonic()
             if not rss0 and now - t_run > warm:
                 rss0 = {n: m for n, pid in s.pids.items() if (m := rss_mib(pid)) is not None}
-                cpu0 = (now, {n: c for n, pid in s.pids.items() if (c := cpu_seconds(pid)) is not None})
-                hog0 = [cpu_seconds(h.pid) or 0.0 for h in hogs]
+                cpu0 = (now, {n: c for n, pid in s.pids.items() if (c := host.cpu_seconds(pid)) is not None})
+                hog0 = [host.cpu_seconds(h.pid) or 0.0 for h in hogs]
             if now >= next_pulse and now - t_run < args.duration - 1.0:
                 p.disturb(rng.choice((-1.0, 1.0)) * rng.uniform(0.2, 1.0) * args.amplitude)
                 sent += 1
@@ -161,8 +152,8 @@ def run(args: argparse.Namespace) -> int:
             bar.at(now - t_run)
             if rss0 and now - t_run < args.duration - 0.5:
                 rss1 = {n: m for n, pid in s.pids.items() if (m := rss_mib(pid)) is not None}
-                cpu1 = (now, {n: c for n, pid in s.pids.items() if (c := cpu_seconds(pid)) is not None})
-                hog1 = [cpu_seconds(h.pid) or 0.0 for h in hogs]
+                cpu1 = (now, {n: c for n, pid in s.pids.items() if (c := host.cpu_seconds(pid)) is not None})
+                hog1 = [host.cpu_seconds(h.pid) or 0.0 for h in hogs]
             if now - t_start > args.duration * 3 + 120:
                 print("sip soak: error: the plant did not finish in time; stopping", file=sys.stderr)
                 break

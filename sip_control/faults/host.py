@@ -24,6 +24,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 #: The command of one CPU-bound process (marked, so that it can be found); it ends when its parent does.
 HOG = [sys.executable, "-c", "import os\np = os.getppid()\nwhile os.getppid() == p:\n"
@@ -35,20 +36,31 @@ def start_hogs(n: int) -> list[subprocess.Popen]:
     return [subprocess.Popen(HOG, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL) for _ in range(n)]
 
 
-def start_stall_probe(priority: int, late: float = 0.010) -> subprocess.Popen:
-    """Start the stall probe (this module as a process) at SCHED_FIFO ``priority`` (normal scheduling where
-    that is not permitted, said in its report); read it with :func:`read_stall_probe`.
+def start_stall_probe(loop_priority: int = 0, late: float = 0.010) -> subprocess.Popen:
+    """Start the stall probe (this module as a process) at a SCHED_FIFO priority well above the loop's (normal
+    scheduling where that is not permitted, said in its report); read it with :func:`read_stall_probe`.
 
     Parameters
     ----------
-    priority : int
-        SCHED_FIFO priority, 1..99: above the loop's, so that neither the loop nor a CPU-bound process can
-        delay it.
+    loop_priority : int
+        The loop's SCHED_FIFO priority (0: normal scheduling). The probe runs at ``loop_priority + 40``, at
+        least 50, at most 99, so that neither the loop nor a CPU-bound process can delay it.
     late : float
         A wakeup more than this after the previous one is noted (s).
     """
+    priority = min(99, max(50, loop_priority + 40))
     return subprocess.Popen([sys.executable, "-m", __name__, str(priority), repr(late)],
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """Processor time a process has used (s, user + system, all its threads), from ``/proc/<pid>/stat``; None if
+    it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime (fields 14, 15)
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 @dataclass

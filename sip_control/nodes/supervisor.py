@@ -23,10 +23,11 @@ all of them share (:func:`~sip_control.state_gate.counting_gate`,
 controller's answer at hand without it is a fault. State k is answered
 once the answers k it needs are at hand (``balance``: the stabilizer's;
 ``swing_up``: the swing-up's and, inside the catch region, the
-stabilizer's; else none). In real time a newer state gives up an older one still waiting (``skipped``), a counted state
-older than ``state_timeout`` is dropped (``late``), an answer at hand later
-than ``answer_deadline`` (> 0) after its state's stamp is not sent
-(``expired``); in lockstep every state is answered, in order. Where the
+stabilizer's; else none). In real time a newer state gives up an older one
+still waiting (``skipped``), a counted state older than ``state_timeout`` is
+dropped (``late``), an answer at hand later than ``answer_deadline`` (> 0)
+after its state's stamp is not sent (``expired``); in lockstep every state
+is answered, in order. Where the
 counts can part: :mod:`sip_control.state_gate`, docs/nodes.md "Pairing".
 
 If the controller(s) awaited do not answer a state within

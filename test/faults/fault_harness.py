@@ -47,7 +47,7 @@ def group_results(group: str, tmp: Path, lines: list[str]) -> list:
     got = _RUNS.get(group)
     if got is None or isinstance(got, BaseException):
         t0 = time.monotonic()
-        probe = host.start_stall_probe(50)  # whether the machine itself stood still, in the summary
+        probe = host.start_stall_probe(SETTINGS.rt_priority)  # whether the machine itself stood still, in the summary
         try:
             results = run_groups([group], tmp / group, settings=SETTINGS)
         except BaseException as e:
