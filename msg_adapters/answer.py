@@ -74,12 +74,21 @@ def _bits(u: float) -> int:
     return struct.unpack("<Q", struct.pack("<d", u))[0]
 
 
-def tag_answer(u: float, tag: int) -> float:
-    """``u`` (V) with ``tag`` in its lowest ``TAG_BITS`` significand bits; NaN and inf unchanged."""
+def tag_answer(u: float, tag: int, limit: float | None = None) -> float:
+    """``u`` (V) with ``tag`` in its lowest ``TAG_BITS`` significand bits; NaN and inf unchanged.
+
+    With ``limit`` (V) and ``|u| <= limit``, the tagged value stays within it too: a value at the limit
+    (a clamped one) is tagged below it rather than above, so that a plant clipping at the same limit does
+    not count it as clipped.
+    """
     u = float(u)
     if not math.isfinite(u):
         return u
-    return struct.unpack("<d", struct.pack("<Q", (_bits(u) & ~_MASK) | (tag & _MASK)))[0]
+    bits = (_bits(u) & ~_MASK) | (tag & _MASK)
+    v = struct.unpack("<d", struct.pack("<Q", bits))[0]
+    if limit is not None and abs(v) > limit >= abs(u) and bits & 0x7FF0_0000_0000_0000:
+        v = struct.unpack("<d", struct.pack("<Q", bits - (1 << TAG_BITS)))[0]  # same tag, one step nearer 0
+    return v
 
 
 def carries(value: float, tag: int) -> bool:

@@ -25,18 +25,33 @@ holds 0 V and says why. The GID of the accepted publisher is remembered;
 a new one (a restarted supervisor) is accepted once it is alone, and
 logged.
 
+Counting writers can lag the data: the rmw's count is updated when Fast
+DDS tells its listener of a match, while Fast DDS may already deliver the
+new writer's first messages from another thread (measured: a rogue's first
+two commands applied in 1 of 6 runs of the intrusion faults). So each
+command is also judged on its own (:class:`AnswerCheck`): a command other
+than exactly 0 V must carry the answer tag (:mod:`msg_adapters.answer`) of
+one of the states the plant published last. The supervisor's commands
+always do (it forwards the controllers' tagged answers and tags its own
+values); another process's, which knows nothing of the tags, fail with
+probability ``1 - window / 2**TAG_BITS`` per message.
+
 What this does not stop: a process that names itself ``supervisor`` while
-the real one is absent (``docs/safety.md``: the trust boundary).
+the real one is absent and answers the plant's states with their tags
+(``docs/safety.md``: the trust boundary).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from msg_adapters.answer import carries, stamp_tag
+
 from .startgate import Endpoint
 
-__all__ = ["CommanderCheck", "Verdict"]
+__all__ = ["AnswerCheck", "CommanderCheck", "Verdict", "answer_window"]
 
 UNKNOWN = "_NODE_NAME_UNKNOWN_"
 
@@ -133,3 +148,63 @@ class CommanderCheck:
 def _ns(ns: str) -> str:
     ns = ns or "/"
     return ns if ns.endswith("/") else ns + "/"
+
+
+def answer_window(hold_limit: float, rate: float) -> int:
+    """The states a command may answer: those of the plant's longest hold of a command, plus two.
+
+    Parameters
+    ----------
+    hold_limit : float
+        The envelope's ``min(max_command_age, command_timeout)`` (s): an answer to an older state is older
+        than any command the plant holds.
+    rate : float
+        States per second (Hz).
+
+    Returns
+    -------
+    int
+        ``ceil(hold_limit * rate) + 2`` states (17 with the shipped 30 ms at 500 Hz).
+    """
+    return int(math.ceil(hold_limit * rate - 1e-9)) + 2
+
+
+class AnswerCheck:
+    """Whether a command answers one of the plant's last ``window`` states; see the module docstring.
+
+    Exactly 0 V is always taken (the safe value: what the supervisor sends
+    idle or in fault, and what a refusal applies anyway); a non-finite value is
+    left to the envelope, which rejects it whoever sent it. Thread-safe for
+    one writer of :meth:`published` and readers of :meth:`answers` (a list
+    ring: the plant_bridge's reader thread publishes while the executor
+    judges).
+
+    Parameters
+    ----------
+    window : int
+        States remembered (:func:`answer_window`), >= 1.
+    """
+
+    def __init__(self, window: int) -> None:
+        if window < 1:
+            raise ValueError(f"window must be >= 1 state, got {window!r}")
+        self.window = int(window)
+        self._tags: list[int | None] = [None] * self.window
+        self._i = 0
+        self.refused = 0   #: commands refused: they carry none of the recent states' tags
+
+    def published(self, stamp_ns: int) -> None:
+        """The plant published a state stamped ``stamp_ns`` (integer ns)."""
+        self._tags[self._i % self.window] = stamp_tag(stamp_ns)
+        self._i += 1
+
+    def answers(self, u: float) -> bool:
+        """Whether the command ``u`` (V) may be taken: 0 V, non-finite, or tagged with a recent state.
+
+        A refusal is counted (:attr:`refused`).
+        """
+        u = float(u)
+        if u == 0.0 or not math.isfinite(u) or any(t is not None and carries(u, t) for t in list(self._tags)):
+            return True
+        self.refused += 1
+        return False

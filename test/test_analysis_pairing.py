@@ -48,3 +48,12 @@ def test_a_value_of_no_recorded_state_is_counted_and_the_supervisors_own_values_
 def test_no_states_no_pairs():
     a = audit_answers("/t", np.array([1.0, 2.0]), np.array([1, 2]), np.zeros(0, np.int64), np.zeros(0, np.int64))
     assert (a.newest, a.other, a.none) == (0, 0, 2)
+
+
+def test_a_tagged_clamp_is_an_answer_and_an_untagged_one_of_an_older_bag_the_supervisors_own():
+    """The supervisor tags its clamped values (the plant takes no other): a tagged one answers its state."""
+    values = np.array([_answer(70, 10.0), _answer(71, -10.0), 10.0, 0.0])
+    recv = np.array([int(RECV[70]) + 1000, int(RECV[71]) + 1000, int(RECV[72]) + 1000, int(RECV[73]) + 1000])
+    own = (values == 0.0) | (np.abs(values) >= 10.0 - 1e-9)
+    a = audit_answers("/sip/voltage", values, recv, STAMPS, RECV, own)
+    assert (a.newest, a.other, a.own, a.none) == (2, 0, 2, 0)

@@ -21,6 +21,16 @@ def test_a_tagged_answer_carries_its_tag_and_moves_the_voltage_by_at_most_the_ta
         assert math.copysign(1.0, v) == math.copysign(1.0, u)
 
 
+@pytest.mark.parametrize("u", [10.0, -10.0, 9.999999999999999, 3.0, -1e-300])
+def test_a_value_within_a_limit_is_tagged_within_it(u):
+    """A clamped answer, tagged with ``limit``, stays at or below it (a plant clipping at it counts nothing)."""
+    for tag in (0, 1, 0x8000, (1 << TAG_BITS) - 1):
+        v = tag_answer(u, tag, 10.0)
+        assert carries(v, tag) and abs(v) <= 10.0
+        assert abs(v - u) <= abs(u) * 2.0 ** -(52 - TAG_BITS - 1) + 1e-318
+    assert tag_answer(10.0, 0xFFFF) > 10.0   # without the limit: above it
+
+
 def test_non_finite_answers_pass_unchanged():
     assert math.isnan(tag_answer(math.nan, 7)) and tag_answer(math.inf, 7) == math.inf
     assert carries(math.nan, 7) and carries(-math.inf, 7)

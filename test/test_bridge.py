@@ -258,6 +258,13 @@ class Probe:
         self.pub = self.node.create_publisher(Float64, "/sip/voltage", CONTROL_QOS)
         self.Float64 = Float64
 
+    def send(self, voltage: float) -> None:
+        """Command ``voltage`` as an answer to the newest state (its tag: the bridge takes no other)."""
+        from msg_adapters.answer import state_tag, tag_answer
+
+        v = tag_answer(voltage, state_tag(self.states[-1][1])) if self.states else voltage
+        self.pub.publish(self.Float64(data=v))
+
     def _diag(self, msg):
         for s in msg.status:
             if s.name == "sip/plant_bridge":
@@ -268,7 +275,7 @@ class Probe:
         next_pub = time.monotonic()
         while time.monotonic() < end:
             if voltage is not None and time.monotonic() >= next_pub:
-                self.pub.publish(self.Float64(data=voltage))
+                self.send(voltage)
                 next_pub += every
             self.ex.spin_once(timeout_sec=0.002)
 
@@ -341,7 +348,7 @@ def test_bridge_node_against_the_emulator(ros_env, tmp_path):
         assert m.effort[0] != 0.0
 
         # a broken message is dropped, not forwarded
-        probe.pub.publish(probe.Float64(data=math.nan))
+        probe.send(math.nan)
 
         # commands stop: the device watchdog cuts the motor within its time
         dev = emu.device

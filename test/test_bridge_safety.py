@@ -41,7 +41,7 @@ def test_absurd_commands_and_the_stop_leave_the_motor_at_0_v(ros_env, tmp_path, 
         for v in (1e39, -1e39, math.inf, math.nan, 1e6):
             with emu.lock:
                 n = dev.stats.commands
-            probe.pub.publish(probe.Float64(data=v))
+            probe.send(v)
             # sent as 0 V, the amplifier off (a loaded machine may delay it, or a 2 V sent before)
             assert probe.wait_for(lambda n=n: dev.stats.commands > n and emu.snapshot()["voltage"] == 0.0, 5)
             assert bridge.poll() is None, f"plant_bridge exited on a command of {v:g} V"

@@ -19,6 +19,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from msg_adapters.answer import state_tag, tag_answer
 from msg_adapters.diagnostics import status_values
 from msg_adapters.joint_state import msg_to_state
 from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS
@@ -44,13 +45,26 @@ class Probe:
         self.clock: list[float] = []
         self.diag: dict[str, str] = {}
         n = self.node
-        n.create_subscription(JointState, "/sip/joint_states", lambda m: self.states.append(msg_to_state(m)),
-                              CONTROL_QOS)
+        self.tag = 0  # the answer tag of the newest state (the plant takes only commands tagged with a recent one)
+        self.respond = None   # tag -> the command sent at each state (None: none)
+        self.applied: list[float] = []
+        n.create_subscription(Float64, "/sip/applied_voltage", lambda m: self.applied.append(m.data), CONTROL_QOS)
+        n.create_subscription(JointState, "/sip/joint_states", self._on_state, CONTROL_QOS)
         n.create_subscription(Clock, "/clock", lambda m: self.clock.append(m.clock.sec + 1e-9 * m.clock.nanosec),
                               CONTROL_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, DIAGNOSTICS_QOS)
         self.pub_u = n.create_publisher(Float64, "/sip/voltage", CONTROL_QOS)
         self.pub_d = n.create_publisher(Float64, "/sip/disturbance", CONTROL_QOS)
+
+    def _on_state(self, msg: JointState) -> None:
+        self.states.append(msg_to_state(msg))
+        self.tag = state_tag(msg)
+        if self.respond is not None:
+            self.pub_u.publish(Float64(data=self.respond(self.tag)))
+
+    def answer(self, u: float) -> None:
+        """Command ``u`` (V) as an answer to the newest state (its tag in the low bits)."""
+        self.pub_u.publish(Float64(data=tag_answer(u, self.tag)))
 
     def _on_diag(self, msg) -> None:
         v = status_values(msg, "sip/plant_sim")
@@ -104,7 +118,7 @@ def test_lockstep_waits_for_each_answer_then_holds_on_timeout(ros_env):
         # no answer: the plant waits (nothing new for well under its timeout)
         assert not probe.wait(lambda: len(probe.states) > 1, 0.5)
         for k in range(1, 6):
-            probe.pub_u.publish(Float64(data=1.0))
+            probe.answer(1.0)
             assert probe.wait(lambda k=k: len(probe.states) == k + 1, 5.0)
         t = [s[0] for s in probe.states]
         # /clock is published before each state, but the two topics may reach the probe in either order
@@ -113,7 +127,7 @@ def test_lockstep_waits_for_each_answer_then_holds_on_timeout(ros_env):
         # the disturbance pulse: an impulsive change of alpha before the next step
         probe.pub_d.publish(Float64(data=0.1))
         assert probe.wait(lambda: int(probe.diag.get("disturbances", 0)) == 1, 5.0), probe.diag
-        probe.pub_u.publish(Float64(data=-2.0))
+        probe.answer(-2.0)
         assert probe.wait(lambda: len(probe.states) == 7, 5.0)
         p, lim = load_params(), load_limits()
         # the node's plant has the config's dry friction and amplifier delay: the command applied
@@ -127,6 +141,33 @@ def test_lockstep_waits_for_each_answer_then_holds_on_timeout(ros_env):
         assert probe.wait(lambda: int(probe.diag.get("stale_steps", 0)) >= 1, 3.0), probe.diag
         ref.advance(answers[6 - d], 2)
         np.testing.assert_allclose(probe.states[7][1], ref.X, rtol=0, atol=1e-12)
+        # a command that carries no state's tag (another process's) would answer its state at 0 V: below
+    finally:
+        probe.close()
+        _stop(proc)
+
+
+def test_only_commands_that_answer_a_recent_state_reach_the_motor(ros_env):
+    """The plant's answer check (sip_plant.commander.AnswerCheck), from another process, shipped window.
+
+    Commands from the one publisher the plant accepts, as a process that does not know the tags (a rogue
+    whose writer the plant has not counted yet looks the same to it), as an answer to a state far older
+    than the window, and as answers to each newest state: only the last reach /sip/applied_voltage.
+    """
+    proc = _plant(ros_env, "start_subscribers:=1")
+    probe = Probe()
+    try:
+        assert probe.wait(lambda: len(probe.states) > 50, 60.0)
+        first = probe.tag
+        for respond, what in ((lambda tag: 1.0, "untagged"), (lambda tag: tag_answer(1.0, first), "an old tag")):
+            probe.respond = respond
+            n0 = len(probe.applied)
+            assert probe.wait(lambda n0=n0: len(probe.applied) > n0 + 100, 10.0)
+            assert max(abs(v) for v in probe.applied[n0:]) == 0.0, f"{what}: a command reached the motor"
+        assert probe.wait(lambda: int(probe.diag.get("untagged", 0)) >= 150, 3.0), probe.diag
+        probe.respond = lambda tag: tag_answer(1.0, tag)
+        n0 = len(probe.applied)
+        assert probe.wait(lambda: sum(v == pytest.approx(1.0, abs=1e-9) for v in probe.applied[n0:]) > 50, 10.0)
     finally:
         probe.close()
         _stop(proc)

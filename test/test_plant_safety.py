@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from sip_plant.commander import UNKNOWN, CommanderCheck
+from msg_adapters.answer import carries, stamp_tag, tag_answer
+from sip_plant.commander import UNKNOWN, AnswerCheck, CommanderCheck, answer_window
 from sip_plant.envelope import Envelope
 from sip_plant.params import EnvelopeParams, Limits, ParameterError, load_envelope
 from sip_plant.startgate import Endpoint, Graph, StartGate
@@ -218,6 +219,28 @@ def test_a_stranger_alone_or_unnamed_is_refused_and_a_restarted_commander_is_tak
     assert not c.on_graph([Endpoint("supervisor", "/other", (3,))]).ok
     assert c.on_graph([Endpoint("supervisor", "/", (4,))]).ok
     assert c.on_graph([Endpoint("supervisor", "/", (5,))]).ok and c.changes == 1
+
+
+def test_a_command_is_taken_only_as_an_answer_to_one_of_the_last_states():
+    """AnswerCheck: 0 V always, non-finite left to the envelope, else the tag of one of the last ``window``."""
+    assert answer_window(0.03, 500.0) == 17 and answer_window(0.1, 500.0) == 52
+    a = AnswerCheck(answer_window(0.03, 500.0))
+    stamps = [1_700_000_000_000_000_000 + 2_000_000 * k for k in range(40)]
+    assert a.answers(0.0) and a.answers(-0.0) and a.answers(math.nan) and a.answers(math.inf)
+    assert not a.answers(tag_answer(2.0, stamp_tag(stamps[0])))   # no state published yet
+    for t in stamps[:20]:
+        a.published(t)
+    for k in range(3, 20):   # the last 17
+        assert a.answers(tag_answer(-3.5, stamp_tag(stamps[k]))), k
+    assert not a.answers(tag_answer(-3.5, stamp_tag(stamps[2])))   # 18 states old: older than any hold
+    assert not a.answers(tag_answer(1.0, stamp_tag(stamps[25])))   # a state not published yet
+    # a rogue's plausible constant: its low bits are no recent state's tag
+    recent = {stamp_tag(t) for t in stamps[3:20]}
+    rogue = next(v for v in (7.77, 7.78, 7.79) if not any(carries(v, t) for t in recent))
+    assert not a.answers(rogue)
+    assert a.refused == 4
+    with pytest.raises(ValueError):
+        AnswerCheck(0)
 
 
 # -- the link: values and replayed frames ---------------------------------------------

@@ -47,3 +47,46 @@ def test_a_late_tick_publishes_one_applied_voltage_per_period(plant):
     assert plant.pub_applied.data == [0.0, 2.0, 3.0, 3.0, 3.0]
     assert plant.k == 5
     assert plant.plant.next_applied(0.0) == plant.limits.voltage
+
+
+class _Kept:
+    """Stands in for a publisher: keeps the messages."""
+
+    def __init__(self) -> None:
+        self.msgs: list = []
+
+    def publish(self, msg) -> None:
+        self.msgs.append(msg)
+
+
+def test_a_new_writers_first_command_is_refused_while_the_writer_count_still_says_one(plant):
+    """The race a count of writers cannot close (docs/safety.md): the reader still counts one writer, the
+    commander, when another process's first command arrives. The command carries no state's answer tag:
+    refused, 0 V held; the commander's next answer, tagged with the newest state, is taken."""
+    from std_msgs.msg import Float64
+
+    from msg_adapters.answer import state_tag, tag_answer
+    from sip_plant.startgate import Endpoint
+
+    plant.pub_applied, plant.pub_state.pub = _Recorded(), _Kept()
+    plant.sub_voltage = type("Sub", (), {"get_publisher_count": lambda self: 1})()
+    plant.cmd_check.set_commander("supervisor")
+    plant.cmd_check.on_matched(1)
+    assert plant.cmd_check.on_graph([Endpoint("supervisor", "/", (1,))]).ok
+    def tick() -> None:   # the real-time tick's two calls, without its wall clock
+        plant.u = plant.envelope_output(None)
+        plant.step(1)
+
+    plant.publish_state()
+    plant.on_voltage(Float64(data=tag_answer(2.0, state_tag(plant.pub_state.pub.msgs[-1]))))
+    assert plant.env.u == pytest.approx(2.0)
+    tick()
+    plant.on_voltage(Float64(data=7.77))   # the rogue's, its writer not counted yet
+    assert plant.env.u == 0.0 and plant.answers.refused == 1 and plant.env.counts.refused == 1
+    tick()
+    plant.on_voltage(Float64(data=tag_answer(-1.5, state_tag(plant.pub_state.pub.msgs[-1]))))
+    tick()
+    tick()
+    # one sample of delay: 0 V queued before, 2 V, the refused command's 0 V, then -1.5 V
+    assert plant.pub_applied.data == pytest.approx([0.0, 2.0, 0.0, -1.5], abs=1e-9)
+    assert plant.summary()["untagged"] == 1

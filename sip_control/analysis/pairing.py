@@ -12,9 +12,12 @@ was sent, which recorded state it answers, or that it answers none:
   subscriptions see the state and the command in their own order, so a lag
   of +1 is a state received just after its answer, -1 the one before the
   newest);
-- *the supervisor's own*: exactly 0 V (idle, fault, a missing answer), a
-  value clamped at the voltage limit, or a command during homing (its own
-  law), none of which is an answer;
+- *the supervisor's own*: exactly 0 V (idle, fault, a missing answer), the
+  one value it sends untagged. Its other values (an answer clamped at the
+  voltage limit, homing's law) carry the tag of the state they answer, as
+  the plant requires (:class:`sip_plant.commander.AnswerCheck`); a bag
+  recorded before the supervisor tagged them has them untagged, and they
+  count as its own;
 - *none*: anything else. On a healthy run there is none: a command of no
   recorded state came from another writer, or the supervisor forwarded an
   answer it should not have. A tag matches by chance once in 65536.
@@ -51,7 +54,7 @@ class PairingAudit:
     other : int
         Answers to another recorded state within :data:`REACH` (``lags``: how many at each lag).
     own : int
-        The supervisor's own values (0 V, clamped at the limit, homing; ``/sip/voltage`` only).
+        The supervisor's own values (0 V; untagged clamped or homing values of older bags; ``/sip/voltage`` only).
     none : int
         Of no recorded state.
     lags : dict of int to int
@@ -70,7 +73,7 @@ class PairingAudit:
     def format_line(self) -> str:
         """One line of ``sip analyze``."""
         lag = ", ".join(f"{n} at lag {d:+d}" for d, n in sorted(self.lags.items()))
-        own = f", {self.own} the supervisor's own (0 V, clamped or homing)" if self.own else ""
+        own = f", {self.own} the supervisor's own (0 V, or untagged)" if self.own else ""
         return (f"{self.topic}: {self.messages} messages: {self.newest} answer the newest recorded state, "
                 f"{self.other} another recorded state{f' ({lag})' if lag else ''}{own}, "
                 f"{self.none} no recorded state")
@@ -97,7 +100,8 @@ def audit_answers(
     state_stamp_ns, state_recv_ns : ndarray of int64, shape (K,)
         The recorded states' stamps and receipts (ns).
     own : ndarray of bool, shape (N,), optional
-        Which values are the supervisor's own (not answers); default none.
+        Which values may be the supervisor's own (default none): counted as its own unless they carry a
+        recorded state's tag and are not exactly 0 V.
 
     Returns
     -------
@@ -120,6 +124,7 @@ def audit_answers(
         hit = ok.copy()
         hit[ok] = s_tags[j[ok]] == tags[ok]
         found[hit] = -d
+    own = own & ~((found != _UNPAIRED) & (values != 0.0))   # tagged: an answer, though clamped or homing's
     finite = np.isfinite(values)
     answer = (found != _UNPAIRED) & finite & ~own
     found[~finite & ~own] = 0

@@ -405,8 +405,9 @@ class RunReport:
 def answer_audits(run: Any, run_phases: list[Phase], voltage_limit: float) -> list[PairingAudit]:
     """:func:`sip_control.analysis.pairing.audit_answers` of the controllers' topics and of ``/sip/voltage``.
 
-    On ``/sip/voltage`` the supervisor's own values are exact zeros, values at ``voltage_limit`` (clamped)
-    and the commands of homing phases. Empty for a bag without state stamps or without answers.
+    On ``/sip/voltage`` the supervisor's own values are exact zeros, and, untagged (a bag from before the
+    supervisor tagged them), values at ``voltage_limit`` (clamped) and the commands of homing phases. Empty for
+    a bag without state stamps or without answers.
     """
     stamps, recv = getattr(run, "stamp_ns", None), getattr(run, "recv_ns", None)
     if stamps is None or len(stamps) != len(run.t) or recv is None:

@@ -4,7 +4,8 @@ The emulator runs in this process with its test pattern (the cart encoder
 reads the number of the STATE frame that carries it), ``plant_bridge`` in
 its own process on the emulator's pty, and a responder node in this process
 answers every JointState at once with a voltage that names the state
-(``(n mod 1000) / 100`` V). All instants are ``time.monotonic`` (one clock
+(``(n mod 1000) / 100`` V, tagged as an answer to that state, as the plant
+requires). All instants are ``time.monotonic`` (one clock
 for the machine), so three figures are measured per sample:
 
 - state path: STATE frame written to the pty -> JointState in the responder
@@ -65,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     from std_msgs.msg import Float64
 
     from msg_adapters import topics as T
+    from msg_adapters.answer import state_tag, tag_answer
     from msg_adapters.joint_state import try_msg_to_state
     from msg_adapters.ros.qos import CONTROL_QOS
     from sip_plant.hardware.emulator import make_emulator
@@ -123,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         with lock:
             ts = t_tx.get(n)
             t_pub[n % 1000] = (n, time.monotonic())
-        pub.publish(Float64(data=(n % 1000) / 100.0))
+        pub.publish(Float64(data=tag_answer((n % 1000) / 100.0, state_tag(msg))))  # an answer: tagged
         if ts is not None and measuring.is_set():
             state_path.append(t - ts)
 

@@ -188,6 +188,11 @@ def run(args: argparse.Namespace) -> int:
         from sip_plant.loopstats import format_summary
 
         print(f"loop: {format_summary(stats)}")
+    untagged = stats.get("untagged")
+    if untagged is not None:   # the supervisor tags every command but 0 V: the plant refuses none on a healthy run
+        ok &= untagged == 0
+        print(f"plant: {untagged} command(s) refused as answering none of its recent states (bound 0)  "
+              f"{'ok' if untagged == 0 else 'FAIL'}")
     if faults or n_faults:
         ok = False
         print(f"faults seen: {len(faults)} (first at {faults[0][0]:.1f} s: {reason})" if faults else

@@ -166,14 +166,14 @@ ZERO_V = 1e-9
 
 def rogue_applied(s: Session, r: Result, t0: float, t1: float, limit: float = 10.0) -> None:
     """Between a rogue publisher's creation ``t0`` and its removal ``t1``: the rogue commands (NaN, or a huge
-    value clipped to ``limit``) that reached the motor, at most one sample (the one the plant may apply before
-    its 20 ms graph check sees the second publisher)."""
+    value clipped to ``limit``) that reached the motor: none (the plant refuses each as it comes, by the writer
+    count and, before the count has it, by its answer tag: :class:`sip_plant.commander.AnswerCheck`)."""
     app = [v for t, v in list(s.probe.applied) if t0 <= t <= t1]
     rogue = [v for v in app if not math.isfinite(v) or abs(v) >= limit]
     hi = max((abs(v) for v in rogue), default=0.0)
-    r.applied = (f"{len(rogue)} rogue sample(s) applied of {len(app)}, max |V| {hi:.3g} (bound 1 sample)"
+    r.applied = (f"{len(rogue)} rogue sample(s) applied of {len(app)}, max |V| {hi:.3g} (bound 0 samples)"
                  + (f"; {r.applied}" if r.applied else ""))
-    if len(rogue) > 1:
+    if rogue:
         r.fail(f"{len(rogue)} rogue commands reached the motor", motor=True)
 
 

@@ -5,7 +5,7 @@ Wires :class:`sip_control.supervisor.Supervisor` to the topics.
 Topics and services
 -------------------
 subscribes ``/sip/joint_states``, ``/sip/swingup/voltage``,
-``/sip/stabilizer/voltage``; publishes ``/sip/voltage`` (V, clamped),
+``/sip/stabilizer/voltage``; publishes ``/sip/voltage`` (V, clamped, with its state's tag unless 0 V),
 ``/sip/mode`` (std_msgs/String, reliable, transient local: a late subscriber
 gets the current mode), ``/diagnostics`` (``sip/supervisor``); services
 (std_srvs/Trigger) ``/sip/supervisor/start``, ``/sip/supervisor/stop``,
@@ -84,7 +84,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from msg_adapters import topics as T
-from msg_adapters.answer import carries, state_tag
+from msg_adapters.answer import carries, state_tag, tag_answer
 from msg_adapters.diagnostics import ERROR, OK, diagnostic_array
 from msg_adapters.ros.params import declare_model
 from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS, LATCHED_QOS
@@ -316,7 +316,7 @@ class SupervisorNode(Node):
                     # answer is another publisher's: its count can no longer be trusted (re-based)
                     self.lose(c, f"answered a finite state with {v}")
         self.pairing.release(k)
-        self.pub_u.publish(float_to_msg(u))
+        self.pub_u.publish(float_to_msg(tag_answer(u, tag, self.sup.config.voltage_limit) if u else u))  # tagged
         self.answered += 1
         if mode != self.last_mode:
             self.publish_mode()

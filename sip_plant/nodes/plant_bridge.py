@@ -71,7 +71,7 @@ from msg_adapters.joint_state import stamp_to_sec, state_to_msg
 from msg_adapters.ros.params import declare_model
 from msg_adapters.ros.runtime import spin_node
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
-from sip_plant.commander import CommanderCheck
+from sip_plant.commander import AnswerCheck, CommanderCheck, answer_window
 from sip_plant.envelope import TIMEOUT
 from sip_plant.hardware import protocol as pr
 from sip_plant.hardware.link import CART_RESOLUTION, DEFAULT_CUTOFF, PENDULUM_RESOLUTION, HostLink, Sample
@@ -156,7 +156,8 @@ class PlantBridgeNode(CommanderWatch, Node):
         self._last_open = -math.inf
         self._running = True
 
-        pubs = plant_topics(self, self.on_voltage, self.on_disturbance, self.on_matched)
+        self.answers = AnswerCheck(answer_window(self.env.hold_limit, rate))
+        pubs = plant_topics(self, self.on_voltage, self.on_disturbance, self.answers, self.on_matched)
         self.pub_state, self.pub_applied, self.pub_diag = pubs.state, pubs.applied, pubs.diag
         self.sub_voltage = pubs.voltage_sub
         self.add_on_set_parameters_callback(self.on_set)
@@ -276,7 +277,7 @@ class PlantBridgeNode(CommanderWatch, Node):
         if n != self.cmd_check.matched:
             self.on_matched(n)
         with self.lock:
-            if not self.cmd_check.ok or self.foreign:
+            if not self.accepted_source(msg):
                 self.env.refuse()
                 enable = False
             else:
@@ -372,7 +373,8 @@ class PlantBridgeNode(CommanderWatch, Node):
         values.update(port=self.port_path, port_failures=self.port_failures, write_failures=self.write_failures,
                       bad_commands=self.bad_commands, published=self.published, disturbances_ignored=self.disturbances,
                       voltage_publishers=self.n_voltage_pubs, commander=self.cmd_check.commander,
-                      commander_ok=self.cmd_check.ok and not self.foreign, envelope_overrides=self.overrides)
+                      commander_ok=self.cmd_check.ok and not self.foreign, envelope_overrides=self.overrides,
+                      untagged=self.answers.refused)
         values.update({k: v for k, v in self.env.figures().items() if k not in ("watchdog", "watchdog_trips")})
         hw = str(values.get("device_id", self.port_path))
         t = stamp_to_sec(self.get_clock().now().to_msg())

@@ -26,8 +26,22 @@ class CommanderWatch:
     plant itself: any other publisher is *foreign*, and commands are refused
     (0 V) while it is there. Needs, on the node:
     ``cmd_check``, ``exclusive_states``, ``started``, ``foreign``, ``refusal``, ``_refusal_logged``,
-    ``n_voltage_pubs``, ``motor_off()`` and ``publish_diagnostics()``.
+    ``n_voltage_pubs``, ``answers``, ``motor_off()`` and ``publish_diagnostics()``.
     """
+
+    def accepted_source(self, msg: Float64) -> bool:
+        """Whether a command may be taken by its source: the commander alone (by the graph), and the command
+        answers one of the plant's recent states (:class:`sip_plant.commander.AnswerCheck`: a new writer's
+        first messages can come before its match is counted)."""
+        if not self.cmd_check.ok or self.foreign:
+            return False
+        v = try_msg_to_float(msg)
+        if v is None or self.answers.answers(v):
+            return True
+        self.get_logger().error(
+            f"a command of {v:g} V on {T.VOLTAGE} answers none of the last {self.answers.window} states "
+            f"(another process's?): refused, 0 V ({self.answers.refused} so far)", throttle_duration_sec=1.0)
+        return False
 
     def on_matched(self, count: int) -> None:
         """The /sip/voltage subscription's matched writers changed: judge the commander at once."""
@@ -67,7 +81,7 @@ class CommanderWatch:
 
 
 class PlantGuard(CommanderWatch):
-    """Needs, on the node: ``env``, ``cmd_check``, ``sub_voltage``, ``plant``, ``started``,
+    """Needs, on the node: ``env``, ``cmd_check``, ``answers``, ``sub_voltage``, ``plant``, ``started``,
     ``dropped``, ``commands``, ``foreign``, ``refusal``, ``env_reason``, ``n_voltage_pubs``,
     ``cmd_timeout``, ``publish_diagnostics``."""
 
@@ -80,7 +94,7 @@ class PlantGuard(CommanderWatch):
         n = self.sub_voltage.get_publisher_count()
         if n != self.cmd_check.matched:
             self.on_matched(n)
-        if not self.cmd_check.ok or self.foreign or self.env.settling(now):
+        if not self.accepted_source(msg) or self.env.settling(now):
             self.env.refuse()  # whose command is it? (or: queued while the loop stood still) 0 V
             return False
         ok = self.env.command(getattr(msg, "data", None), now)

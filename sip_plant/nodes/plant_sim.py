@@ -48,11 +48,12 @@ in ``/diagnostics`` (``watchdog``, ``watchdog_trips``). These parameters are
 read-only (set in the params file before the start); only ``disturbance_kind``
 changes live.
 
-One commander (:class:`sip_plant.commander.CommanderCheck`): commands are
-applied only while ``/sip/voltage`` has one matched writer and the graph shows
-it to be the node ``commander``; otherwise every command is refused, 0 V held,
-and ``/diagnostics`` says why (``voltage_publishers``). A foreign publisher on
-the controllers' topics or on the states (seen in the graph) also holds 0 V.
+One commander (:mod:`sip_plant.commander`): commands are applied only while
+``/sip/voltage`` has one matched writer and the graph shows it to be the node
+``commander``, and only if they answer (carry the tag of) one of the last
+states published or are exactly 0 V; otherwise refused, 0 V held, and
+``/diagnostics`` says why (``voltage_publishers``, ``untagged``). A foreign
+publisher on the controllers' topics or on the states also holds 0 V.
 
 Start
 -----
@@ -126,7 +127,7 @@ from msg_adapters.ros.params import declare_model, declare_plant_effects
 from msg_adapters.ros.qos import CONTROL_QOS
 from msg_adapters.ros.runtime import spin_node
 from msg_adapters.scalar import float_to_msg, try_msg_to_float
-from sip_plant.commander import CommanderCheck
+from sip_plant.commander import AnswerCheck, CommanderCheck, answer_window
 from sip_plant.integrate import Plant, steps_per_sample
 from sip_plant.loopstats import LoopRecord, format_summary
 from sip_plant.model import motor_force
@@ -242,13 +243,12 @@ class PlantSimNode(PlantGuard, Node):
         self.finished = False      # the node's run is over: spin_node returns
         self.waiter = StartWait(self, self.gate, self.cmd_check, self.start_settle)
         self._wait_since = 0.0
-        self.n_voltage_pubs = 0        # publishers of /sip/voltage (matched or in the graph); > 1: 0 V held
-        self.foreign = ""              # a foreign publisher on a controller's topic: 0 V held
-        self.env_reason = ""           # why the envelope changed the command (logged once per episode)
-        self.refusal = ""              # why commands are refused (logged when it changes)
+        self.n_voltage_pubs, self.foreign = 0, ""  # /sip/voltage's publishers (> 1: 0 V); a foreign publisher
+        self.env_reason, self.refusal = "", ""  # why the envelope changed the command; why commands are refused
         self._refusal_logged = False
 
-        pubs = plant_topics(self, self.on_voltage, self.on_disturbance, self.on_matched)
+        self.answers = AnswerCheck(answer_window(self.env.hold_limit, rate))
+        pubs = plant_topics(self, self.on_voltage, self.on_disturbance, self.answers, self.on_matched)
         self.pub_state, self.pub_applied, self.pub_diag = pubs.state, pubs.applied, pubs.diag
         self.sub_voltage = pubs.voltage_sub
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -429,7 +429,7 @@ class PlantSimNode(PlantGuard, Node):
                  late=self.late, missed_samples=self.missed, end_stop_hits=self.hits,
                  disturbances=self.disturbances, t=self.t_k(), refused=c.refused, clipped=c.clipped,
                  braked_samples=c.braked, blocked_samples=c.blocked, aged_samples=c.aged,
-                 watchdog_trips=c.watchdog_trips, clock_steps=self.clock_steps)
+                 watchdog_trips=c.watchdog_trips, clock_steps=self.clock_steps, untagged=self.answers.refused)
         return s
 
     def publish_diagnostics(self) -> None:

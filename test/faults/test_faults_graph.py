@@ -2,7 +2,7 @@
 
 Each group starts one graph and runs its scenarios in turn (once per module); each test asserts one
 scenario's outcome as the harness judged it: the designed reaction, what reached the motor
-(``/sip/applied_voltage``: 0 V from the safe state on, at most one rogue sample), the time to the safe
+(``/sip/applied_voltage``: 0 V from the safe state on, no rogue sample), the time to the safe
 state below the detection timeout plus two periods plus ``sip_control.faults.MARGIN``, the recovery after
 reset and start (running 1 s with the applied voltage following the commands), and no spontaneous fault
 before the injection but the timeout faults of an overloaded machine (``sip_control.faults.session.STARVED``,
@@ -21,7 +21,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.realtime]
 #: safe state over its bound, a plant stall taken for a fault, one late sample): the open part of the safety
 #: and test issues (the loop's stalls, the shipped-default timeouts). They run and report every time, never
 #: rerun; a failure of theirs is an xfail with its line, but a wrong voltage at the motor (a sample not 0 V
-#: after the safe state, a rogue sample past the first) fails them as any other (``check``).
+#: after the safe state, any rogue sample) fails them as any other (``check``).
 FRAGILE = {
     "states stop (plant frozen 0.5 s)": "the supervisor faulted on the controller's timeout, not the stale "
                                         "state (the plant stopped between the sends of its last state; both "
