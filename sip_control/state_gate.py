@@ -72,10 +72,17 @@ Where the counts can still part, and what is done
   or counted that the supervisor did not), and every answer of a lost
   controller, is placed at the newest of the last :data:`TAG_WINDOW`
   states whose tag it carries, and the count re-based there at once. An
-  answer that carries none of them answers a state not counted here (one
-  the supervisor's reader did not get) or is another process's: it is
-  dropped and counted (``unplaced``), and the count shifted by one so that
-  the next answer keeps its place; a lost controller stays lost. The lag
+  answer that carries none of them is set aside, and the count shifted by
+  one so that the next answer keeps its place: it may answer a state not
+  counted yet (the controller's answer can be taken before the state it
+  answers, when the node's executor finds both waiting), and is placed at
+  that state, the count re-based there, when a state carrying its tag is
+  counted within :data:`TAG_WINDOW` states. Otherwise it answered a state
+  not counted here (one the reader did not get: a supervisor restarted
+  in a running loop hears the controllers before its first state) or is
+  another process's: dropped and counted (``unplaced``); a lost controller
+  stays lost. With tags, no answer is placed by its count before the
+  first state (it would answer a state that number never had). The lag
   rule above remains for answers without tags. A wrong tag matches by
   chance once in 65536 per state searched.
 - A state from another publisher that passes the counting rule (stamped
@@ -169,6 +176,8 @@ def counting_gate() -> StateGate:
 
 #: The states searched for the one whose tag an answer carries (the newest first; see the module docstring).
 TAG_WINDOW = 8
+#: Answers set aside per controller at most (while no state is counted, the oldest goes first).
+ASIDE_LIMIT = 64
 
 
 class Pairing:
@@ -187,6 +196,9 @@ class Pairing:
     max_ahead : int
         An answer numbered more than this beyond the states counted means
         the counts are offset: the controller is lost.
+    tagged : bool
+        The node gives every state's tag to :meth:`on_state` (the supervisor): answers are placed by their tags
+        where their count does not fit, and never by their count before the first state.
 
     The states are numbered from 1 by :meth:`on_state`; the node calls
     :meth:`want` for a state it accepted and may answer, :meth:`answer` to
@@ -195,8 +207,9 @@ class Pairing:
     """
 
     def __init__(self, names: tuple[str, ...], resync_states: int = 25, max_ahead: int = 200,
-                 resync_share: float = 0.8) -> None:
+                 resync_share: float = 0.8, tagged: bool = False) -> None:
         self.names = names
+        self.tagged = tagged
         self.resync_states = resync_states
         self.resync_share = resync_share
         self.max_ahead = max_ahead
@@ -212,6 +225,8 @@ class Pairing:
         self._tags: dict[int, int] = {}             # state number -> its tag (the last TAG_WINDOW states)
         self.retagged = dict.fromkeys(names, 0)     # answers placed by their tag, not their count
         self.unplaced = dict.fromkeys(names, 0)     # answers that carry none of the recent states' tags
+        # answers set aside: the tag of no counted state yet; (state count then, answer number, value)
+        self._aside: dict[str, deque[tuple[int, int, float]]] = {c: deque() for c in names}
 
     # -- states -----------------------------------------------------------------
     def on_state(self, tag: int | None = None) -> int:
@@ -221,6 +236,8 @@ class Pairing:
         if tag is not None:
             self._tags[self.n] = tag
             self._tags.pop(self.n - TAG_WINDOW, None)
+            for c in self.names:
+                self._place_aside(c, tag)
         for c in self.names:
             if self.lost[c]:
                 # lag: answer r would belong to state r + lag if every earlier state was answered by now
@@ -279,26 +296,51 @@ class Pairing:
 
     def _place_by_tag(self, name: str, value: float) -> bool:
         """Re-base ``name`` where its answer's tag says, if its place gives a state whose tag it does not carry
-        or it is lost; False: the answer carries none of the recent states' tags, dropped (see the module
+        or it is lost; False: the answer carries none of the recent states' tags, set aside (see the module
         docstring). Nothing without tags, for a non-finite answer, or for one ahead of the states counted."""
-        if not self._tags or not math.isfinite(value):
+        if not math.isfinite(value) or not (self._tags or self.tagged):
             return True
         k = self.received[name] + self.offset[name]
-        if not self.lost[name] and (k not in self._tags or carries(value, self._tags[k])):
+        if self._tags and not self.lost[name] and (k not in self._tags or carries(value, self._tags[k])):
             return True                              # in place (or ahead of the states: checked later)
         j = next((j for j in sorted(self._tags, reverse=True) if carries(value, self._tags[j])), None)
         if j is None:
-            if not self.lost[name]:                  # its state is counted (not an early answer): not ours
+            aside = self._aside[name]
+            if len(aside) >= ASIDE_LIMIT:        # no state for a while (none counted yet): the oldest dropped
+                aside.popleft()
                 self.unplaced[name] += 1
+            aside.append((self.n, self.received[name], value))  # its state may come yet
+            if not self.lost[name]:
                 self.offset[name] -= 1               # the next answer keeps its place
             return False
-        self.offset[name] = j - self.received[name]
+        self._rebase(name, j - self.received[name])
+        return True
+
+    def _place_aside(self, name: str, tag: int) -> None:
+        """State ``n`` (just counted) carries ``tag``: the oldest answer set aside that carries it is its answer
+        (the count re-based there); older ones, and those set aside more than TAG_WINDOW states ago, dropped."""
+        aside = self._aside[name]
+        while aside and aside[0][0] <= self.n - TAG_WINDOW:
+            aside.popleft()
+            self.unplaced[name] += 1
+        i = next((i for i, (_, _, v) in enumerate(aside) if carries(v, tag)), None)
+        if i is None:
+            return
+        for _ in range(i):
+            aside.popleft()
+            self.unplaced[name] += 1
+        _, r, v = aside.popleft()
+        self._rebase(name, self.n - r)
+        self._early[name][self.n] = v
+
+    def _rebase(self, name: str, offset: int) -> None:
+        """Answer number r answers state r + ``offset`` from now on (found by a tag); a lost controller is paired."""
+        self.offset[name] = offset
         self.retagged[name] += 1
         if self.lost[name]:
             self.lost[name] = False
             self.resyncs[name] += 1
             self._deltas[name].clear()
-        return True
 
     def lose(self, name: str) -> None:
         """The count of ``name`` can no longer be trusted (restart, offset): stop using its answers, re-base."""
@@ -306,5 +348,6 @@ class Pairing:
             self.lost[name] = True
             self._deltas[name].clear()
             self._early[name].clear()
+            self._aside[name].clear()
             for got in self._wanted.values():
                 got.pop(name, None)

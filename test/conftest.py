@@ -19,8 +19,13 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 _LOCK_DIR = Path(tempfile.gettempdir()) / "sip_control_domains"
-# Domain IDs 0..232 map to valid UDP ports on Linux; keep 0 (the default) free.
-_DOMAINS = range(1, 233)
+#: The domains the tests take: 1..100 but 42 (the project's default, where a user's graph runs; 0 is ROS's).
+#: A participant's ports are 7400 + 250 d + 10 + 2 p (+1 for user data) for participant index p, the next
+#: index taken when a port is in use. Up to domain 100 they stay below Linux's ephemeral range (32768-60999),
+#: where any process's transient sockets take ports, with room for over 120 participants; near the top of the
+#: port space there is little (domain 232: 62, then "Calculated port number is too high", a node that exits at
+#: its start: seen once in a full run, on an unknown domain of 1..232).
+_DOMAINS = [d for d in range(1, 101) if d != 42]
 
 
 #: Where this process's next search for a free domain starts (an index into _DOMAINS).

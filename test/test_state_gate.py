@@ -18,6 +18,7 @@ from sip_control.state_gate import (
     FUTURE,
     LATE,
     OUT_OF_ORDER,
+    TAG_WINDOW,
     GateConfig,
     Pairing,
     StateGate,
@@ -260,16 +261,47 @@ def test_a_lost_controller_is_paired_again_at_its_first_tagged_answer():
 
 def test_an_answer_carrying_no_recent_tag_is_dropped_and_the_next_keeps_its_place():
     """An answer to a state not counted here (or another process's value) in the place of state 1's answer:
-    dropped and counted, and the real answer to state 1 is still state 1's; a lost controller stays lost."""
-    p = Pairing(("c",))
+    set aside, and the real answer to state 1 is still state 1's; dropped and counted once TAG_WINDOW states
+    have come without its tag; a lost controller stays lost."""
+    p = Pairing(("c",), tagged=True)
     p.on_state(_tagged(1)[0])
     p.want(1)
     assert p.on_answer("c", _tagged(99)[1]) is None
-    assert not p.lost["c"] and p.unplaced["c"] == 1 and p.answer("c", 1) is None
+    assert not p.lost["c"] and p.answer("c", 1) is None
     assert p.on_answer("c", _tagged(1)[1]) == 1 and p.answer("c", 1) == _tagged(1)[1]
-    p.on_state(_tagged(2)[0])
-    p.want(2)
-    assert p.on_answer("c", _tagged(2)[1]) == 2
+    for k in range(2, 2 + TAG_WINDOW):
+        p.on_state(_tagged(k)[0])
+        p.want(k)
+        assert p.on_answer("c", _tagged(k)[1]) == k and p.answer("c", k) == _tagged(k)[1]
+    assert p.unplaced["c"] == 1 and p.retagged["c"] == 0
     p.lose("c")
-    assert p.on_answer("c", _tagged(99)[1]) is None and p.lost["c"] and p.unplaced["c"] == 1
+    assert p.on_answer("c", _tagged(99)[1]) is None and p.lost["c"]
     assert p.on_answer("c", float("nan")) is None   # non-finite: no tag to go by; still lost
+
+
+def test_answers_before_the_first_state_and_answers_ahead_of_their_state_are_placed_by_their_tags():
+    """A supervisor restarted in a running loop hears the controllers' answers to states it never counted,
+    before its first state; then the executor may take an answer before the state it answers. With tags,
+    none of the first is placed by its count (they would pass for the answers to states 1, 2, ...), and each
+    of the second is placed at its state when it comes; the controller is never lost."""
+    p = Pairing(("c",), tagged=True)
+    for k in range(500, 580):   # answers to states this reader never got
+        assert p.on_answer("c", _tagged(k)[1]) is None
+    for k in range(1000, 1020):
+        if k % 3 == 0:           # the answer first, then its state
+            p.on_answer("c", _tagged(k)[1])
+            n = p.on_state(_tagged(k)[0])
+            p.want(n)
+        else:
+            n = p.on_state(_tagged(k)[0])
+            p.want(n)
+            p.on_answer("c", _tagged(k)[1])
+        assert p.answer("c", n) == _tagged(k)[1], k
+        p.release(n)
+    assert not p.lost["c"] and p.unplaced["c"] == 80
+    # without tags (a node that gives none), placing by count as before: the first answer is state 1's
+    q = Pairing(("c",))
+    q.on_answer("c", 1.0)
+    q.on_state()
+    q.want(1)
+    assert q.answer("c", 1) == 1.0

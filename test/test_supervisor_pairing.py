@@ -23,7 +23,7 @@ from std_srvs.srv import Trigger
 
 from msg_adapters.answer import state_tag, tag_answer
 from msg_adapters.joint_state import state_to_msg
-from sip_control.state_gate import ACCEPTED, counting_gate
+from sip_control.state_gate import ACCEPTED, TAG_WINDOW, counting_gate
 
 LIMIT = 10.0
 
@@ -216,10 +216,10 @@ def test_an_answer_after_the_deadline_is_not_published(harness):
 def test_an_answer_from_another_publisher_never_reaches_the_motor(harness, rogue_first):
     """A value on the stabilizer's topic not tagged with its state (another process's: it cannot know the
     tag) is never forwarded, whichever place in the stream it takes. Where its place is a counted state it
-    carries none of the counted states' tags: dropped and counted (``unplaced``), and the real answer keeps
-    its place (the writer count, not this, faults on a second publisher). Ahead of the states (taken for the
-    next state's answer until that state comes): the answer at hand does not carry its state's tag, 0 V and
-    a fault."""
+    carries none of the counted states' tags: set aside, then dropped and counted (``unplaced``), and the real
+    answer keeps its place (the writer count, not this, faults on a second publisher). Ahead of the states
+    (taken for the next state's answer until that state comes): the answer at hand does not carry its state's
+    tag, 0 V and a fault."""
     h = harness
     h.sample(X(1))
     h.expect(0.0)
@@ -232,9 +232,11 @@ def test_an_answer_from_another_publisher_never_reaches_the_motor(harness, rogue
         h.answer("stabilizer", 7.77, t3, tagged=False)
         h.answer("stabilizer", stab(X(3)), t3)
         h.expect(stab(X(3)))
-        assert h.node.sup.mode == "balance" and h.node.pairing.unplaced["stabilizer"] == 1
-        h.sample(X(4))
-        h.expect(stab(X(4)))                       # and every later answer in its place
+        assert h.node.sup.mode == "balance"
+        for k in range(4, 5 + TAG_WINDOW):
+            h.sample(X(k))
+            h.expect(stab(X(k)))                   # and every later answer in its place
+        assert h.node.pairing.unplaced["stabilizer"] == 1   # dropped once no state in TAG_WINDOW carried its tag
     else:                                          # after the real answer: taken as the answer to state 4
         h.sample(X(3), stamp=t3)
         h.expect(stab(X(3)))

@@ -146,7 +146,7 @@ class SupervisorNode(Node):
         self.sup = Supervisor(self.cfg.current, node_catch_region(p, limits, defaults, self.get_logger()))
         self.gate = counting_gate()   # the controllers' counting rule (sip_control.state_gate)
         self.late = 0
-        self.pairing = Pairing(CONTROLLERS)
+        self.pairing = Pairing(CONTROLLERS, tagged=True)
 
         self.n_states = 0           # states accepted
         self.queue: list[tuple[int, np.ndarray, float, int]] = []  # (number, state, stamp, tag) to answer
