@@ -41,6 +41,10 @@ class Harness:
         self.node = node
         self.sent: list[float] = []
         node.pub_u = type("Pub", (), {"publish": lambda _s, m: self.sent.append(m.data)})()
+        # each controller's writer heard by the node's reader (as on a graph the plant's start gate let start)
+        self.writers = {"stabilizer": 1, "swingup": 1}
+        node.sub_ctl = {c: type("Sub", (), {"get_publisher_count": lambda _s, c=c: self.writers[c]})()
+                        for c in node.sub_ctl}
         # the states here follow each other within microseconds: a fixed deadline, not one from their period
         node.answer_deadline = 0.5
         self.seen = 0
@@ -158,6 +162,24 @@ def test_each_command_answers_the_state_it_follows(harness):
     h.sample(X(11))
     h.expect(stab(X(11)))
     assert h.checked == 11
+
+
+def test_a_start_waits_until_the_controllers_writer_is_heard(harness):
+    """A supervisor restarted in a running loop may count states before its reader hears a controller's
+    writer (discovery): a start then would fault on that controller's silence. It is deferred until the
+    writer is heard, and carried out at the first state after (the stabilizer's answer to it forwarded)."""
+    h = harness
+    h.writers["stabilizer"] = 0
+    h.sample(X(1))
+    h.expect(0.0)
+    assert h.trigger("start")                    # accepted, deferred
+    h.sample(X(2))
+    h.expect(0.0)
+    assert h.node.sup.mode == "idle" and h.node.start_deadline is not None
+    h.writers["stabilizer"] = 1
+    h.sample(X(3))
+    h.expect(stab(X(3)))
+    assert h.node.sup.mode == "balance"
 
 
 def test_catch_release_and_homing_answer_their_state(harness):

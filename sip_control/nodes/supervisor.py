@@ -56,14 +56,12 @@ With ``require_recorder`` (read-only; ``sip launch --record`` sets it), a
 recorder seen (a node ``recorder`` subscribed to ``/sip/mode``) and gone
 stops a running supervisor (0 V, ``idle``): a safe stop, not a teardown.
 
-Diagnostics ``fault_at``, ``zero_at``: wall-clock times (s) of the last fault
-and of the first 0 V sent in it (``sip faults`` times its safe states so).
+Diagnostics ``fault_at``, ``zero_at``: wall-clock times (s) of the last fault and of the first 0 V sent in it.
 
-Parameters: the thresholds of :class:`~sip_control.supervisor.SupervisorConfig`
-(``voltage_limit`` defaults to ``limits.voltage``, ``soft_limit`` to
-``limits.track - 0.05``), live; ``controller_timeout`` (s); ``answer_deadline``
-(s, 0 = none, read-only); ``autostart`` (start at the first accepted state);
-``min_subscribers`` (states subscribed once ``/sip/voltage`` has as many
+Parameters: the thresholds of :class:`~sip_control.supervisor.SupervisorConfig` (``voltage_limit`` defaults
+to ``limits.voltage``, ``soft_limit`` to ``limits.track - 0.05``), live; ``controller_timeout`` (s);
+``answer_deadline`` (s, 0 = none, read-only); ``autostart`` (start at the first accepted state, once the
+controllers are heard and paired); ``min_subscribers`` (states subscribed once ``/sip/voltage`` has as many
 subscriptions: the plant, and the recorder when there is one).
 """
 
@@ -413,12 +411,9 @@ class SupervisorNode(Node):
             self.publish_mode()
 
     def start(self) -> tuple[bool, str]:
-        """``start``; while a controller it may hand to is being re-paired, deferred until it is (or refused).
-
-        A deferred start is carried out at the first state after the re-pairing, within
-        ``START_WAIT`` s (the core may still refuse it then: logged, and the mode stays).
-        """
-        lost = [c for c in self.expected() if self.pairing.lost[c]]
+        """``start``; while a controller it may hand to is not paired (:meth:`unpaired`), deferred until the first
+        state after it is, within ``START_WAIT`` s (the core may still refuse it then: logged, the mode stays)."""
+        lost = self.unpaired()
         if not lost or self.sup.mode in (SWING_UP, BALANCE, FAULT):
             return self.sup.start()
         if self.sup.X is None:
@@ -426,11 +421,15 @@ class SupervisorNode(Node):
         self.start_deadline = time.monotonic() + START_WAIT
         return True, f"start once {', '.join(lost)} is paired with the states again (within {START_WAIT} s)"
 
+    def unpaired(self) -> list[str]:
+        """The expected controllers not paired, or whose writer this node does not hear yet (a restart)."""
+        return [c for c in self.expected() if self.pairing.lost[c] or self.sub_ctl[c].get_publisher_count() < 1]
+
     def deferred_start(self) -> None:
         if time.monotonic() > self.start_deadline:
             self.start_deadline = None
             self.get_logger().warning("deferred start dropped: a controller was not paired again in time")
-        elif not any(self.pairing.lost[c] for c in self.expected()):
+        elif not self.unpaired():
             self.start_deadline = None
             ok, text = self.sup.start()
             self.get_logger().info(f"deferred start: {text}")
