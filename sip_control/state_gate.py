@@ -227,6 +227,7 @@ class Pairing:
         self.unplaced = dict.fromkeys(names, 0)     # answers that carry none of the recent states' tags
         # answers set aside: the tag of no counted state yet; (state count then, answer number, value)
         self._aside: dict[str, deque[tuple[int, int, float]]] = {c: deque() for c in names}
+        self.last_placed = dict.fromkeys(names, 0)  # the state the last answer placed answers (0: none yet)
 
     # -- states -----------------------------------------------------------------
     def on_state(self, tag: int | None = None) -> int:
@@ -286,6 +287,7 @@ class Pairing:
         if k > self.n + self.max_ahead:
             self.lose(name)
             return None
+        self.last_placed[name] = k
         if k in self._wanted:
             self._wanted[k][name] = value
         elif k > self.n:
@@ -332,6 +334,7 @@ class Pairing:
         _, r, v = aside.popleft()
         self._rebase(name, self.n - r)
         self._early[name][self.n] = v
+        self.last_placed[name] = self.n
 
     def _rebase(self, name: str, offset: int) -> None:
         """Answer number r answers state r + ``offset`` from now on (found by a tag); a lost controller is paired."""
@@ -341,6 +344,16 @@ class Pairing:
             self.lost[name] = False
             self.resyncs[name] += 1
             self._deltas[name].clear()
+
+    def current(self, name: str) -> bool:
+        """Whether the answers of ``name`` keep up with the states here: none received yet (a graph's start),
+        or its last answer placed answers the newest state counted or the one before (or a later one).
+
+        False while this node works through a backlog of its answers: after a restart in a running loop its
+        reader holds the answers to states it never counted, taken one per wake beside the states, so each
+        state would be given up (a newer one came) before its answer is taken.
+        """
+        return self.received[name] == 0 or (not self.lost[name] and self.last_placed[name] >= self.n - 1)
 
     def lose(self, name: str) -> None:
         """The count of ``name`` can no longer be trusted (restart, offset): stop using its answers, re-base."""

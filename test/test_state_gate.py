@@ -305,3 +305,22 @@ def test_answers_before_the_first_state_and_answers_ahead_of_their_state_are_pla
     q.on_state()
     q.want(1)
     assert q.answer("c", 1) == 1.0
+
+
+def test_a_controller_is_current_only_while_its_answers_keep_up_with_the_states():
+    """A supervisor working through a backlog of a controller's answers (a restart in a running loop) takes
+    each answer after newer states: not current, so a start waits; once the answers catch up, current."""
+    p = Pairing(("c",), tagged=True)
+    assert p.current("c")                       # a graph's start: no answer yet
+    for k in range(1, 4):
+        p.want(p.on_state(_tagged(k)[0]))
+        p.on_answer("c", _tagged(k)[1])
+        assert p.current("c")
+    for k in range(4, 14):                      # the answers now come 5 states late
+        p.want(p.on_state(_tagged(k)[0]))
+        if k >= 9:
+            p.on_answer("c", _tagged(k - 5)[1])
+        assert p.current("c") == (k == 4), k    # at state 4 the last answer is to the state before: current
+    for k in range(9, 14):                      # the backlog taken: the answers keep up again
+        p.on_answer("c", _tagged(k)[1])
+    assert p.current("c")

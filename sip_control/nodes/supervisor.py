@@ -422,8 +422,9 @@ class SupervisorNode(Node):
         return True, f"start once {', '.join(lost)} is paired with the states again (within {START_WAIT} s)"
 
     def unpaired(self) -> list[str]:
-        """The expected controllers not paired, or whose writer this node does not hear yet (a restart)."""
-        return [c for c in self.expected() if self.pairing.lost[c] or self.sub_ctl[c].get_publisher_count() < 1]
+        """The expected controllers not paired, not heard yet, or whose answers lag the states (a restart)."""
+        return [c for c in self.expected() if self.pairing.lost[c] or not self.pairing.current(c)
+                or self.sub_ctl[c].get_publisher_count() < 1]
 
     def deferred_start(self) -> None:
         if time.monotonic() > self.start_deadline:

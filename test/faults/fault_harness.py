@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import pytest
 
 from sip_control.faults import GRAPH_NODES, Settings, format_result, host, run_groups, summary
 from sip_control.faults.bad_input import BAD_CHANGES
+from sip_control.faults.session import OVERLOAD
 
 #: The tests' plant rate (Hz), detection timeout (s) and scheduling. With the shipped 30 ms (``sip faults``,
 #: docs/faults.md) a full run of the suite, whose own process is the probe, failed 2 of 42 scenarios here (a
@@ -40,6 +42,22 @@ SCENARIOS = {
 
 _RUNS: dict[str, object] = {}
 _MACHINE: dict[str, str] = {}  # each group's line of the stall probe
+_STARVED: dict[str, str] = {}  # each group's named machine condition ("" if none: see ``starved``)
+
+
+def starved(stalls: host.StallReport, load: float, cores: int) -> str:
+    """Whether the machine denied the loop its time during a group, and how ("": it did not).
+
+    Two named conditions: the stall probe (SCHED_FIFO, above the loop) woke later than 10 ms at least once
+    (the whole machine stood still), or the 1-minute load average at the group's end was above ``OVERLOAD``
+    times the cores (:data:`sip_control.faults.session.OVERLOAD`).
+    """
+    why = []
+    if stalls.late:
+        why.append(f"the machine stood still ({len(stalls.late)} stall-probe wakeups later than 10 ms)")
+    if load > OVERLOAD * cores:
+        why.append(f"overloaded (load average {load:.1f} on {cores} cores)")
+    return "; ".join(why)
 
 
 def group_results(group: str, tmp: Path, lines: list[str]) -> list:
@@ -59,6 +77,7 @@ def group_results(group: str, tmp: Path, lines: list[str]) -> list:
         lines.extend(format_result(r) for r in results)
         lines.append(summary(results, SETTINGS))
         _MACHINE[group] = host.format_stalls(stalls, t0)
+        _STARVED[group] = starved(stalls, os.getloadavg()[0], os.cpu_count() or 1)
         lines.append(f"{group}: {_MACHINE[group]}")
         return results
     return got
@@ -67,8 +86,9 @@ def group_results(group: str, tmp: Path, lines: list[str]) -> list:
 def check(group: str, fault: str, tmp: Path, lines: list[str], fragile: str | None = None):
     """Assert one scenario of ``group``: handled as designed, with its figures (see ``format_result``).
 
-    ``fragile``: why the scenario's timing is not yet met in every run here; a failure is then an xfail
-    (with its line), unless a wrong voltage reached the motor (``Result.motor``), which always fails.
+    ``fragile``: why the scenario's timing is not yet met in every run here; its failure is an xfail (with its
+    line) only when the machine denied the loop its time during the group (:func:`starved`), and never when a
+    wrong voltage reached the motor (``Result.motor``).
     """
     results = group_results(group, tmp, lines)
     by = {r.fault: r for r in results}
@@ -78,9 +98,10 @@ def check(group: str, fault: str, tmp: Path, lines: list[str], fragile: str | No
     assert not r.motor, (f"a wrong voltage reached the motor: {'; '.join(r.motor)}\n{format_result(r)}\n"
                          f"logs and bags under {tmp}")
     machine = _MACHINE.get(group, "")
-    if fragile and not r.ok:
-        pytest.xfail(f"{fragile}; this run: {format_result(r)}; {machine}")
-    assert r.ok, (f"{format_result(r)}\n{machine}\n\nthe group's other failures:\n{others}\n"
+    if fragile and not r.ok and _STARVED.get(group):
+        pytest.xfail(f"{fragile}; this run: {format_result(r)}; {machine}; {_STARVED[group]}")
+    known = f"\n(known fragile: {fragile}; but the machine gave the loop its time)" if fragile else ""
+    assert r.ok, (f"{format_result(r)}\n{machine}{known}\n\nthe group's other failures:\n{others}\n"
                   f"logs and bags under {tmp}")
     return r
 

@@ -16,22 +16,19 @@ from fault_harness import SCENARIOS, check
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.realtime]
 
-#: Scenarios whose timing bounds this 2-core machine does not yet meet in every run of the whole suite
-#: (each failed in at least one of two full runs while the suite's own graphs loaded both cores: a time to
-#: safe state over its bound, a plant stall taken for a fault, one late sample): the open part of the safety
-#: and test issues (the loop's stalls, the shipped-default timeouts). They run and report every time, never
-#: rerun; a failure of theirs is an xfail with its line, but a wrong voltage at the motor (a sample not 0 V
-#: after the safe state, any rogue sample) fails them as any other (``check``).
+#: Scenarios whose timing bounds this 2-core machine has not met in every run of the whole suite (each failed
+#: in at least one full run while the suite's own graphs loaded both cores: a time to safe state over its
+#: bound, one late sample seen by the probe). They run and report every time, never rerun; a failure of theirs
+#: is an xfail with its line only when the machine denied the loop its time during the group (the stall probe
+#: woke late, or the load average was above OVERLOAD times the cores: ``fault_harness.starved``), and a wrong
+#: voltage at the motor (a sample not 0 V after the safe state, any rogue sample) fails them always.
+#: Removed once their cause was found and fixed: "supervisor killed" and "plant killed" for a spontaneous fault
+#: after the supervisor's restart (answers to states it never counted taken for its first states' answers; a
+#: start before it heard the swing-up), "states stop" for the other detection reason, accepted since.
 FRAGILE = {
-    "states stop (plant frozen 0.5 s)": "the supervisor faulted on the controller's timeout, not the stale "
-                                        "state (the plant stopped between the sends of its last state; both "
-                                        "0.25 s), and the plant then stayed frozen 3 s, past its lease: both "
-                                        "reasons accepted and the plant resumed at 0.5 s since (one run)",
     "pendulum falls (0.9 rad pulse)": "the release to swing-up not seen by the probe in one run",
     "stabilizer killed (SIGKILL)": "time to safe state over its bound under load (279 ms > 274 ms seen); the "
                                    "probe received no applied sample in its 1 s hold once (the bag has them)",
-    "supervisor killed (SIGKILL)": "a spontaneous stale-state fault before the injection under load; the "
-                                   "restarted supervisor had no state for 1 s once",
     "cart beyond the soft limit": "time to safe state 566 ms > 24 ms once in a full suite run (the probe's "
                                   "fault mode came late)",
     "plant killed (SIGKILL)": "time to safe state near its bound under load (257 ms of 274 ms seen); once the "
