@@ -19,9 +19,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from msg_adapters.answer import state_tag, tag_answer
+from msg_adapters.answer import stamp_tag, state_tag, tag_answer
 from msg_adapters.diagnostics import status_values
-from msg_adapters.joint_state import msg_to_state
+from msg_adapters.joint_state import msg_to_state, stamp_to_ns
 from msg_adapters.ros.qos import CONTROL_QOS, DIAGNOSTICS_QOS
 from sip_plant.integrate import Plant
 from sip_plant.params import load_amplifier, load_friction, load_limits, load_params
@@ -46,7 +46,7 @@ class Probe:
         self.diag: dict[str, str] = {}
         n = self.node
         self.tag = 0  # the answer tag of the newest state (the plant takes only commands tagged with a recent one)
-        self.respond = None   # tag -> the command sent at each state (None: none)
+        self.respond = None   # the state's stamp (ns) -> the command sent at it (None: none)
         self.applied: list[float] = []
         n.create_subscription(Float64, "/sip/applied_voltage", lambda m: self.applied.append(m.data), CONTROL_QOS)
         n.create_subscription(JointState, "/sip/joint_states", self._on_state, CONTROL_QOS)
@@ -60,7 +60,7 @@ class Probe:
         self.states.append(msg_to_state(msg))
         self.tag = state_tag(msg)
         if self.respond is not None:
-            self.pub_u.publish(Float64(data=self.respond(self.tag)))
+            self.pub_u.publish(Float64(data=self.respond(stamp_to_ns(msg.header.stamp))))
 
     def answer(self, u: float) -> None:
         """Command ``u`` (V) as an answer to the newest state (its tag in the low bits)."""
@@ -152,20 +152,33 @@ def test_only_commands_that_answer_a_recent_state_reach_the_motor(ros_env):
 
     Commands from the one publisher the plant accepts, as a process that does not know the tags (a rogue
     whose writer the plant has not counted yet looks the same to it), as an answer to a state far older
-    than the window, and as answers to each newest state: only the last reach /sip/applied_voltage.
+    than the window, and as answers to each newest state: only the last reach /sip/applied_voltage. The first
+    two carry none of the tags of the 40 states either side (the stamps are known ahead: origin + k periods),
+    so the test does not depend on a tag's chance match.
     """
+    period = 2_000_000  # ns, the shipped 500 Hz
+
+    def near(ns: int) -> set[int]:  # the tags of the 40 states before and after the one stamped ns
+        return {stamp_tag(ns + period * j) for j in range(-40, 41)}
+
+    def foreign(ns: int) -> float:  # a value that carries no tag of a state near this one (not by chance)
+        return tag_answer(1.0, next(t for t in range(1 << 16) if t not in near(ns)))
+
+    def old(ns: int) -> float:      # an answer to a state 50 or more states back (its tag none of the near)
+        return tag_answer(1.0, next(stamp_tag(ns - period * j) for j in range(50, 200)
+                                    if stamp_tag(ns - period * j) not in near(ns)))
+
     proc = _plant(ros_env, "start_subscribers:=1")
     probe = Probe()
     try:
         assert probe.wait(lambda: len(probe.states) > 50, 60.0)
-        first = probe.tag
-        for respond, what in ((lambda tag: 1.0, "untagged"), (lambda tag: tag_answer(1.0, first), "an old tag")):
+        for respond, what in ((foreign, "untagged"), (old, "an old tag")):
             probe.respond = respond
             n0 = len(probe.applied)
             assert probe.wait(lambda n0=n0: len(probe.applied) > n0 + 100, 10.0)
             assert max(abs(v) for v in probe.applied[n0:]) == 0.0, f"{what}: a command reached the motor"
         assert probe.wait(lambda: int(probe.diag.get("untagged", 0)) >= 150, 3.0), probe.diag
-        probe.respond = lambda tag: tag_answer(1.0, tag)
+        probe.respond = lambda ns: tag_answer(1.0, stamp_tag(ns))
         n0 = len(probe.applied)
         assert probe.wait(lambda: sum(v == pytest.approx(1.0, abs=1e-9) for v in probe.applied[n0:]) > 50, 10.0)
     finally:
