@@ -33,7 +33,7 @@ import numpy as np
 
 from .joint_state import stamp_to_ns
 
-__all__ = ["TAG_BITS", "carries", "stamp_tag", "stamp_tags", "state_tag", "tag_answer", "value_tags"]
+__all__ = ["TAG_BITS", "carries", "stamp_tag", "stamp_tags", "state_tag", "tag_answer", "value_tag", "value_tags"]
 
 #: Bits of the significand that carry the tag.
 TAG_BITS = 16
@@ -91,7 +91,12 @@ def tag_answer(u: float, tag: int, limit: float | None = None) -> float:
     return v
 
 
+def value_tag(value: float) -> int:
+    """The tag a finite ``value`` carries: its lowest ``TAG_BITS`` significand bits (:func:`value_tags` of one)."""
+    return _bits(float(value)) & _MASK
+
+
 def carries(value: float, tag: int) -> bool:
     """Whether ``value`` carries ``tag``; a non-finite value carries every tag (see the module docstring)."""
     value = float(value)
-    return not math.isfinite(value) or (_bits(value) & _MASK) == (tag & _MASK)
+    return not math.isfinite(value) or value_tag(value) == (tag & _MASK)

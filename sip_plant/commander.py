@@ -47,7 +47,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from msg_adapters.answer import carries, stamp_tag
+from msg_adapters.answer import stamp_tag, value_tag
 
 from .startgate import Endpoint
 
@@ -204,7 +204,7 @@ class AnswerCheck:
         A refusal is counted (:attr:`refused`).
         """
         u = float(u)
-        if u == 0.0 or not math.isfinite(u) or any(t is not None and carries(u, t) for t in list(self._tags)):
+        if u == 0.0 or not math.isfinite(u) or value_tag(u) in self._tags:   # (a None slot equals no tag)
             return True
         self.refused += 1
         return False

@@ -208,7 +208,7 @@ class SupervisorNode(Node):
         now = self.now()
         if self.gate.check(stamp, now) != ACCEPTED:
             return            # not counted by the controllers either: not answered by them
-        k = self.pairing.on_state(state_tag(msg))
+        k = self.pairing.on_state(tag := state_tag(msg))
         if not self.lockstep and now - stamp > self.sup.config.state_timeout:
             self.late += 1    # counted and answered by the controllers: those answers are discarded
             return
@@ -225,7 +225,7 @@ class SupervisorNode(Node):
         self.pairing.want(k)
         if self.start_deadline is not None:
             self.deferred_start()
-        self.queue.append((k, X, stamp, state_tag(msg)))
+        self.queue.append((k, X, stamp, tag))
         if len(self.queue) == 1:
             self.begin()
         self.try_answer()

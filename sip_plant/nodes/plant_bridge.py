@@ -271,18 +271,19 @@ class PlantBridgeNode(CommanderWatch, Node):
 
     # -- callbacks ----------------------------------------------------------------
     def on_voltage(self, msg: Float64) -> None:
-        if try_msg_to_float(msg) is None:
+        v = try_msg_to_float(msg)
+        if v is None:
             self.bad_commands += 1  # NaN, inf or not a number: 0 V, whoever sent it
         n = self.sub_voltage.get_publisher_count()  # the writers matched now, for this very message
         if n != self.cmd_check.matched:
             self.on_matched(n)
         with self.lock:
-            if not self.accepted_source(msg):
+            if not self.accepted_source(v):
                 self.env.refuse()
                 enable = False
             else:
                 enable = self.env.command(getattr(msg, "data", None))
-                if not enable and try_msg_to_float(msg) is not None:
+                if not enable and v is not None:
                     self.bad_commands += 1  # finite but absurd (e.g. 1e39)
             X = self.last_X
             u = self.env.output(float(X[0]), float(X[2])) if X is not None else self.env.u

@@ -29,13 +29,13 @@ class CommanderWatch:
     ``n_voltage_pubs``, ``answers``, ``motor_off()`` and ``publish_diagnostics()``.
     """
 
-    def accepted_source(self, msg: Float64) -> bool:
-        """Whether a command may be taken by its source: the commander alone (by the graph), and the command
-        answers one of the plant's recent states (:class:`sip_plant.commander.AnswerCheck`: a new writer's
-        first messages can come before its match is counted)."""
+    def accepted_source(self, v: float | None) -> bool:
+        """Whether a command of ``v`` (V; None: NaN, inf or broken) may be taken by its source: the commander
+        alone (by the graph), and the command answers one of the plant's recent states
+        (:class:`sip_plant.commander.AnswerCheck`: a new writer's first messages can come before its match
+        is counted)."""
         if not self.cmd_check.ok or self.foreign:
             return False
-        v = try_msg_to_float(msg)
         if v is None or self.answers.answers(v):
             return True
         self.get_logger().error(
@@ -87,20 +87,21 @@ class PlantGuard(CommanderWatch):
 
     def take_command(self, msg: Float64, now: float | None) -> bool:
         """Through the commander check and the envelope; False: refused or rejected (0 V held)."""
-        if try_msg_to_float(msg) is None:
+        v = try_msg_to_float(msg)
+        if v is None:
             self.dropped += 1  # NaN, inf or broken, whoever sent it
         # the writers matched with the subscription now, asked of the DDS reader for this very message
         # (its matched event may be dispatched after a new writer's first messages)
         n = self.sub_voltage.get_publisher_count()
         if n != self.cmd_check.matched:
             self.on_matched(n)
-        if not self.accepted_source(msg) or self.env.settling(now):
+        if not self.accepted_source(v) or self.env.settling(now):
             self.env.refuse()  # whose command is it? (or: queued while the loop stood still) 0 V
             return False
         ok = self.env.command(getattr(msg, "data", None), now)
         if ok:
             self.commands += 1
-        elif try_msg_to_float(msg) is not None:
+        elif v is not None:
             self.dropped += 1  # finite but absurd
         return ok
 
