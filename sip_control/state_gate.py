@@ -69,8 +69,8 @@ Where the counts can still part, and what is done
 - **By the tags**, where the node gives each state's tag to
   :meth:`Pairing.on_state` (the supervisor does): an answer whose place
   gives a state whose tag it does not carry (a state the controller skipped
-  or counted that the supervisor did not), and every answer of a lost
-  controller, is placed at the newest of the last :data:`TAG_WINDOW`
+  or counted that the supervisor did not) or a state older than the tags
+  kept (a count fallen far behind), and every answer of a lost controller, is placed at the newest of the last :data:`TAG_WINDOW`
   states whose tag it carries, and the count re-based there at once. An
   answer that carries none of them is set aside, and the count shifted by
   one so that the next answer keeps its place: it may answer a state not
@@ -298,12 +298,13 @@ class Pairing:
 
     def _place_by_tag(self, name: str, value: float) -> bool:
         """Re-base ``name`` where its answer's tag says, if its place gives a state whose tag it does not carry
-        or it is lost; False: the answer carries none of the recent states' tags, set aside (see the module
-        docstring). Nothing without tags, for a non-finite answer, or for one ahead of the states counted."""
+        (or one older than the tags kept: a count far behind) or it is lost; False: the answer carries none of
+        the recent states' tags, set aside (see the module docstring). Nothing without tags, for a non-finite
+        answer, or for one ahead of the states counted."""
         if not math.isfinite(value) or not (self._tags or self.tagged):
             return True
         k = self.received[name] + self.offset[name]
-        if self._tags and not self.lost[name] and (k not in self._tags or carries(value, self._tags[k])):
+        if self._tags and not self.lost[name] and (k > self.n or (k in self._tags and carries(value, self._tags[k]))):
             return True                              # in place (or ahead of the states: checked later)
         j = next((j for j in sorted(self._tags, reverse=True) if carries(value, self._tags[j])), None)
         if j is None:

@@ -324,3 +324,24 @@ def test_a_controller_is_current_only_while_its_answers_keep_up_with_the_states(
     for k in range(9, 14):                      # the backlog taken: the answers keep up again
         p.on_answer("c", _tagged(k)[1])
     assert p.current("c")
+
+
+def test_a_count_more_than_the_tag_window_behind_is_placed_by_the_tag():
+    """A restarted supervisor whose state queue lagged the plant by 100 states: the swing-up's answers to them
+    came before its first state, more than it sets aside; none placed, the count of the later answers fell
+    100 states behind, beyond the window of known tags (seen in a fault run: every answer then discarded in
+    idle, the controller never current, the start dropped twice). Such an answer is placed by its tag."""
+    p = Pairing(("c",), tagged=True)
+    for k in range(1, 101):                     # answers to states this reader has not counted yet
+        p.on_answer("c", _tagged(k)[1])
+    for k in range(1, 101):                     # the backlog of states: their early answers long dropped
+        p.want(p.on_state(_tagged(k)[0]))
+        p.release(k)
+    assert p.unplaced["c"] == 100
+    for k in range(101, 111):
+        n = p.on_state(_tagged(k)[0])
+        p.want(n)
+        p.on_answer("c", _tagged(k)[1])
+        assert p.answer("c", n) == _tagged(k)[1], k
+        assert p.current("c")
+    assert not p.lost["c"]
