@@ -70,8 +70,9 @@ Where the counts can still part, and what is done
   :meth:`Pairing.on_state` (the supervisor does): an answer whose place
   gives a state whose tag it does not carry (a state the controller skipped
   or counted that the supervisor did not) or a state older than the tags
-  kept (a count fallen far behind), and every answer of a lost controller, is placed at the newest of the last :data:`TAG_WINDOW`
-  states whose tag it carries, and the count re-based there at once. An
+  kept (a count fallen far behind), and every answer of a lost controller,
+  is placed at the newest of the last :data:`TAG_WINDOW` states whose tag
+  it carries, and the count re-based there at once. An
   answer that carries none of them is set aside, and the count shifted by
   one so that the next answer keeps its place: it may answer a state not
   counted yet (the controller's answer can be taken before the state it
