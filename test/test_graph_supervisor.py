@@ -201,13 +201,20 @@ def test_supervisor_services_faults_and_drops(ros_env):
         assert z <= 25 and all(v == 0.0 for v in after[z:]), probe.around(n_before)
         probe.node.destroy_publisher(probe.pub_state)
         probe.wait(lambda: False, 0.5)   # the graph forgets the publisher
+        resyncs = int(probe.diag.get("stabilizer_resyncs", 0))
         assert probe.trigger("reset").success
         assert probe.wait(lambda: probe.modes[-1] == "idle", 5.0)
-        # its states may have parted the counts of the supervisor and the stabilizer: the start waits for
-        # the re-pairing (or is refused: the pendulum fell during the fault)
+        # its states may have parted the counts of the supervisor and the stabilizer: the reset unpairs the
+        # controllers and the start waits for the re-pairing (or is refused: the pendulum fell during the
+        # fault). The re-pairing is by the stabilizer's first tagged answer, 2 ms after the reset: when it
+        # came before the start, the start is taken at once, and the re-pairing must show in the counts.
         r = probe.trigger("start")
-        assert r.success and "paired with the states again" in r.message or "outside the catch region" in r.message, \
-            r.message
+        if r.success and r.message.startswith("started"):
+            assert probe.wait(lambda: int(probe.diag.get("stabilizer_resyncs", 0)) > resyncs, 3.0), \
+                (r.message, probe.diag)
+        else:
+            assert (r.success and "paired with the states again" in r.message
+                    or "outside the catch region" in r.message), r.message
     finally:
         probe.close()
         _stop(procs)
